@@ -1,0 +1,32 @@
+# The two commands of the README: `make run` and `make test`. Each creates .venv and installs the
+# package into it on first use; later calls reuse it (the stamp tracks pyproject.toml).
+PYTHON ?= python3
+VENV   := .venv
+BIN    := $(VENV)/bin
+STAMP  := $(VENV)/.installed
+DATA   ?= ../shared/data/cwru
+
+.PHONY: run test bench validate setup clean
+
+setup: $(STAMP)
+
+$(STAMP): pyproject.toml
+	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install -q --upgrade pip
+	$(BIN)/python -m pip install -q -e '.[test]'
+	touch $(STAMP)
+
+run: $(STAMP)
+	$(BIN)/bearing-monitor demo
+
+test: $(STAMP)
+	$(BIN)/python -m pytest -q
+
+bench: $(STAMP)
+	$(BIN)/bearing-monitor bench
+
+validate: $(STAMP)
+	$(BIN)/bearing-monitor validate $(DATA)
+
+clean:
+	rm -rf $(VENV) build *.egg-info

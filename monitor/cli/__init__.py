@@ -1,0 +1,48 @@
+"""The `bearing-monitor` command line: one entry point, a sub-command per module of this package.
+
+Each command module defines ``add_parser(subparsers)`` and keeps its heavy imports inside the function
+that runs it, so ``bearing-monitor freqs`` does not pay for zenoh, numba or scikit-learn.
+Conventions: results on stdout (one JSON object with ``--json``, text for people otherwise); errors on
+stderr as one line and exit status 2 for bad input; never a traceback for anything a user can cause.
+"""
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+from simulator.errors import BearingMonitorError
+
+# Sub-command modules in the order `--help` lists them.
+COMMAND_MODULES = [
+    "monitor.cli.freqs",
+]
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="bearing-monitor",
+        description="Condition monitoring of rolling-element bearings.",
+    )
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+    for name in COMMAND_MODULES:
+        importlib.import_module(name).add_parser(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except BearingMonitorError as exc:
+        print(f"bearing-monitor {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        return 130
+    except BrokenPipeError:  # `bearing-monitor ... | head`
+        return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

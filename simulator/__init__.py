@@ -1,0 +1,19 @@
+"""The physics of the bearing: geometry and catalogue, kinematics, and the virtual test rig.
+
+Bottom of the import direction (DESIGN.md): imports numpy/scipy/numba only, nothing else of ours.
+"""
+from simulator.errors import BearingMonitorError, InputError, UnknownBearingError
+from simulator.geometry import BearingGeometry, catalogue, lookup_bearing, parse_geometry
+from simulator.kinematics import DefectFrequencies, defect_frequencies
+
+__all__ = [
+    "BearingMonitorError",
+    "InputError",
+    "UnknownBearingError",
+    "BearingGeometry",
+    "catalogue",
+    "lookup_bearing",
+    "parse_geometry",
+    "DefectFrequencies",
+    "defect_frequencies",
+]

@@ -1,0 +1,242 @@
+"""Shaft speed: from a tachometer channel, or estimated from the vibration itself (tacholess).
+
+Tacho: a Schmitt trigger between robust low/high levels finds the rising edges; each crossing is located to
+a fraction of a sample by linear interpolation, so the speed of a 12 kHz once-per-rev tacho is good to
+better than 0.1 % at 30 Hz. Shaft angle is the piecewise-cubic (PCHIP, monotone) interpolant through
+``2π·k/ppr`` at the pulse times (Fyfe & Munck, MSSP 11 (1997) 187: cubic beats linear interpolation of the
+angle). Tacholess: a multi-harmonic ridge of the shaft speed followed through the short-time spectrum by
+dynamic programming (the idea of MATLAB's ``rpmtrack`` and of Urbanek et al., MSSP 38 (2013) 96), scored by
+summing the spectrum at ``k·f`` for ``k = 1..K`` so that a weak fundamental is carried by its harmonics.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import interpolate, signal
+
+from simulator.errors import InputError
+
+
+@dataclass(frozen=True)
+class SpeedProfile:
+    """Instantaneous shaft speed sampled at times ``t_s``.
+
+    Attributes
+    ----------
+    t_s : ndarray, shape (m,)
+        Times in s from the start of the record, increasing.
+    shaft_hz : ndarray, shape (m,)
+        Shaft speed in rev/s at ``t_s``.
+    confidence : ndarray, shape (m,)
+        In [0, 1]: 1 for tacho pulses that pass the consistency check; for tacholess estimates, the
+        ridge's prominence over the spectrum around it (0 = indistinguishable from noise).
+    method : str
+        ``"tacho"`` or ``"tacholess"``.
+    """
+
+    t_s: np.ndarray
+    shaft_hz: np.ndarray
+    confidence: np.ndarray
+    method: str
+
+    def at(self, t_s: np.ndarray | float) -> np.ndarray:
+        """Speed in Hz at arbitrary times (linear interpolation, held constant beyond the ends)."""
+        return np.interp(t_s, self.t_s, self.shaft_hz)
+
+    @property
+    def mean_hz(self) -> float:
+        return float(np.mean(self.shaft_hz))
+
+    def variation(self) -> float:
+        """Relative speed variation over the record: (max − min) / mean."""
+        return float((self.shaft_hz.max() - self.shaft_hz.min()) / self.shaft_hz.mean())
+
+    def angle(self, t_s: np.ndarray) -> np.ndarray:
+        """Shaft angle in rad at ``t_s``, by integrating the speed (trapezoid on a fine grid), 0 at t = 0."""
+        grid = np.union1d(self.t_s, [0.0, float(np.max(t_s))])
+        rev = np.concatenate([[0.0], np.cumsum(np.diff(grid) * 0.5 * (self.at(grid[1:]) + self.at(grid[:-1])))])
+        return 2 * np.pi * np.interp(t_s, grid, rev)
+
+
+def tacho_pulse_times(x: np.ndarray, fs: float, *, hysteresis: float = 0.2) -> np.ndarray:
+    """Times in s of the rising edges of a tachometer signal.
+
+    Parameters
+    ----------
+    x : ndarray, shape (n,)
+        Tacho signal (any units; pulses may be positive- or negative-going: the sense is taken from the
+        signal's skew, a pulse being the rarer level).
+    fs : float
+        Sample rate in Hz.
+    hysteresis : float
+        Half-width of the Schmitt trigger's dead band, as a fraction of the low-to-high level span.
+    """
+    x = np.asarray(x, dtype=float)
+    if x.ndim != 1 or x.size < 4:
+        raise InputError("tacho signal must be 1-D with at least 4 samples")
+    if not np.all(np.isfinite(x)):
+        raise InputError("tacho signal holds NaN or inf")
+    lo, hi = np.percentile(x, [2, 98])
+    if hi - lo <= 1e-12 * max(1.0, abs(hi)):
+        raise InputError("tacho signal is flat: no pulses")
+    mid = 0.5 * (lo + hi)
+    # Pulses are the rarer level: if the signal spends most of its time high, the pulses go low.
+    if np.mean(x > mid) > 0.5:
+        x = -x
+        lo, hi = -hi, -lo
+        mid = -mid
+    up, down = mid + hysteresis * (hi - lo), mid - hysteresis * (hi - lo)
+    # Schmitt trigger: a rising edge counts only after the signal has been below `down` since the last one.
+    above = x > up
+    below = x < down
+    state = np.zeros(x.size, dtype=np.int8)  # +1 armed-high, -1 armed-low, 0 undecided
+    state[above] = 1
+    state[below] = -1
+    idx = np.flatnonzero(state)
+    if idx.size == 0:
+        return np.empty(0)
+    s = state[idx]
+    rises = idx[1:][(s[1:] == 1) & (s[:-1] == -1)]
+    times = []
+    for i in rises:
+        # The crossing of `mid` between the last low-armed sample and the first high one, interpolated.
+        j = i
+        while j > 0 and x[j - 1] >= mid:
+            j -= 1
+        if j == 0:
+            continue
+        a, b = x[j - 1], x[j]
+        frac = (mid - a) / (b - a) if b != a else 0.0
+        times.append((j - 1 + frac) / fs)
+    return np.asarray(times)
+
+
+def speed_from_tacho(x: np.ndarray, fs: float, *, pulses_per_rev: int = 1) -> SpeedProfile:
+    """Instantaneous shaft speed from a tachometer channel.
+
+    The speed of each interval between pulses is placed at the interval's midpoint. Intervals more than 30 %
+    away from the running median of their neighbours (a missed or a spurious pulse) get confidence 0 and
+    are replaced by the median, so one glitch does not spike the speed.
+    """
+    if pulses_per_rev < 1:
+        raise InputError(f"pulses per revolution must be ≥ 1, got {pulses_per_rev}")
+    times = tacho_pulse_times(x, fs)
+    if times.size < 3:
+        raise InputError(f"tacho signal has {times.size} pulses; at least 3 are needed for a speed")
+    dt = np.diff(times)
+    med = signal.medfilt(dt, kernel_size=min(7, dt.size if dt.size % 2 else dt.size - 1)) if dt.size >= 3 else dt
+    ok = np.abs(dt / med - 1.0) < 0.3
+    dt = np.where(ok, dt, med)
+    return SpeedProfile(
+        t_s=0.5 * (times[1:] + times[:-1]),
+        shaft_hz=1.0 / (dt * pulses_per_rev),
+        confidence=ok.astype(float),
+        method="tacho",
+    )
+
+
+def shaft_angle_from_tacho(times_s: np.ndarray, pulse_times_s: np.ndarray, pulses_per_rev: int = 1) -> np.ndarray:
+    """Shaft angle in rad at ``times_s`` from the pulse times (PCHIP through 2π·k/ppr; 0 at the first pulse).
+
+    Extrapolates linearly beyond the first and last pulses at the end intervals' speeds.
+    """
+    k = np.arange(pulse_times_s.size, dtype=float)
+    phase = 2 * np.pi * k / pulses_per_rev
+    f = interpolate.PchipInterpolator(pulse_times_s, phase, extrapolate=False)
+    out = f(times_s)
+    w0 = (phase[1] - phase[0]) / (pulse_times_s[1] - pulse_times_s[0])
+    w1 = (phase[-1] - phase[-2]) / (pulse_times_s[-1] - pulse_times_s[-2])
+    before, after = times_s < pulse_times_s[0], times_s > pulse_times_s[-1]
+    out[before] = phase[0] + w0 * (times_s[before] - pulse_times_s[0])
+    out[after] = phase[-1] + w1 * (times_s[after] - pulse_times_s[-1])
+    return out
+
+
+def estimate_speed(
+    x: np.ndarray,
+    fs: float,
+    *,
+    nominal_hz: float,
+    tolerance: float = 0.5,
+    harmonics: int = 5,
+    frame_s: float = 0.25,
+    max_slew_hz_per_s: float | None = None,
+) -> SpeedProfile:
+    """Tacholess instantaneous shaft speed from a vibration signal.
+
+    Parameters
+    ----------
+    x : ndarray, shape (n,)
+        Vibration (acceleration) samples.
+    fs : float
+        Sample rate in Hz.
+    nominal_hz : float
+        A rough shaft speed (name-plate or set point); the search band is ``nominal·(1 ± tolerance)``.
+    tolerance : float
+        Relative half-width of the search band.
+    harmonics : int
+        Shaft harmonics summed into each candidate's score.
+    frame_s : float
+        STFT frame length in s (frequency resolution ≈ 1/frame_s before interpolation); frames overlap 75 %.
+    max_slew_hz_per_s : float, optional
+        Largest plausible speed change rate; by default 2·nominal per second (a fast run-up).
+
+    Returns
+    -------
+    SpeedProfile
+        Speed at each frame centre with a confidence: the ridge score's prominence over the median score of
+        the band, mapped to [0, 1] by ``1 − 1/prominence``.
+    """
+    x = np.asarray(x, dtype=float)
+    if not (nominal_hz > 0 and 0 < tolerance < 1):
+        raise InputError("nominal speed must be > 0 and the tolerance in (0, 1)")
+    nper = int(round(frame_s * fs))
+    if x.size < 2 * nper:
+        raise InputError(f"record of {x.size / fs:.3g} s is too short for tacholess tracking with {frame_s} s frames")
+    f_hi = nominal_hz * (1 + tolerance)
+    if harmonics * f_hi >= fs / 2:
+        harmonics = max(1, int(fs / 2 / f_hi) - 1)
+    # Zero-padding ×8 interpolates the spectrum so candidate speeds are resolved finer than 1/frame_s.
+    nfft = 8 * nper
+    f, t, z = signal.stft(x - x.mean(), fs=fs, nperseg=nper, noverlap=3 * nper // 4, nfft=nfft, boundary=None, padded=False)
+    mag = np.abs(z)
+    df = f[1] - f[0]
+    # Whiten across frequency by the running median of the mean spectrum, over one shaft-harmonic spacing:
+    # the narrow harmonics are a minority in each window, so broadband resonances do not win the score.
+    kernel = max(5, int(nominal_hz / df) | 1)
+    floor = signal.medfilt(mag.mean(axis=1), kernel_size=kernel)
+    mag = mag / np.maximum(floor[:, None], 1e-30)
+    cand = np.arange(nominal_hz * (1 - tolerance), f_hi, df / harmonics)
+    score = np.zeros((cand.size, t.size))
+    for k in range(1, harmonics + 1):
+        score += np.vstack([np.interp(k * cand, f, mag[:, j]) for j in range(t.size)]).T
+    # Dynamic programming: maximise the summed score along a path whose per-frame jump is bounded.
+    slew = max_slew_hz_per_s if max_slew_hz_per_s is not None else 2.0 * nominal_hz
+    max_jump = max(1, int(np.ceil(slew * (t[1] - t[0] if t.size > 1 else frame_s) / (cand[1] - cand[0]))))
+    acc = score[:, 0].copy()
+    back = np.zeros((cand.size, t.size), dtype=np.int64)
+    for j in range(1, t.size):
+        # Best predecessor within ±max_jump, with a small penalty on jumps to prefer smooth ridges.
+        best = np.full(cand.size, -np.inf)
+        arg = np.zeros(cand.size, dtype=np.int64)
+        for d in range(-max_jump, max_jump + 1):
+            shifted = np.full(cand.size, -np.inf)
+            if d >= 0:
+                shifted[d:] = acc[: cand.size - d] if d else acc
+            else:
+                shifted[:d] = acc[-d:]
+            shifted = shifted - 0.01 * abs(d) / max_jump * np.median(score[:, j])
+            better = shifted > best
+            best[better] = shifted[better]
+            arg[better] = (np.arange(cand.size) - d)[better]
+        acc = best + score[:, j]
+        back[:, j] = arg
+    path = np.empty(t.size, dtype=np.int64)
+    path[-1] = int(np.argmax(acc))
+    for j in range(t.size - 1, 0, -1):
+        path[j - 1] = back[path[j], j]
+    speed = cand[path]
+    prominence = score[path, np.arange(t.size)] / np.maximum(np.median(score, axis=0), 1e-30)
+    confidence = np.clip(1.0 - 1.0 / np.maximum(prominence, 1.0), 0.0, 1.0)
+    return SpeedProfile(t_s=t, shaft_hz=speed, confidence=confidence, method="tacholess")

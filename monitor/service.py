@@ -1,0 +1,100 @@
+"""Running as a service: systemd readiness/watchdog notifications and journald-friendly logging.
+
+`Type=notify` needs only datagrams to ``$NOTIFY_SOCKET`` (sd_notify(3)): ``READY=1`` once serving,
+``WATCHDOG=1`` at least every ``$WATCHDOG_USEC`` (we send at a third of it), ``STOPPING=1`` on shutdown,
+``STATUS=...`` for `systemctl status`. Without ``NOTIFY_SOCKET`` every call is a no-op, so the daemon runs
+the same by hand. Logs go to stderr; when ``$JOURNAL_STREAM`` is set (stderr is journald's stream) each line
+carries a ``<N>`` syslog priority prefix that journald maps to the entry's priority (sd-daemon(3)).
+"""
+from __future__ import annotations
+
+import logging
+import os
+import socket
+import sys
+import threading
+
+
+class SystemdNotifier:
+    """Sends sd_notify messages; a no-op when not started by systemd with ``Type=notify``."""
+
+    def __init__(self, environ: dict[str, str] | None = None) -> None:
+        env = os.environ if environ is None else environ
+        self.address = env.get("NOTIFY_SOCKET") or None
+        usec = env.get("WATCHDOG_USEC")
+        self.watchdog_interval_s = int(usec) / 1e6 / 3 if usec and usec.isdigit() and int(usec) > 0 else None
+        self._sock: socket.socket | None = None
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+
+    @property
+    def enabled(self) -> bool:
+        return self.address is not None
+
+    def notify(self, message: str) -> None:
+        if not self.address:
+            return
+        if self._sock is None:
+            self._sock = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM | socket.SOCK_CLOEXEC)
+        # A leading '@' names a socket in the abstract namespace (sd_notify(3)).
+        addr = "\0" + self.address[1:] if self.address.startswith("@") else self.address
+        try:
+            self._sock.sendto(message.encode(), addr)
+        except OSError as exc:  # systemd gone: nothing to tell, nothing to die of
+            logging.getLogger("bearing_monitor.service").debug("sd_notify failed: %s", exc)
+
+    def ready(self, status: str = "") -> None:
+        self.notify("READY=1" + (f"\nSTATUS={status}" if status else ""))
+
+    def status(self, status: str) -> None:
+        self.notify(f"STATUS={status}")
+
+    def stopping(self) -> None:
+        self.notify("STOPPING=1")
+
+    def start_watchdog(self, healthy=lambda: True) -> None:
+        """Ping the watchdog from a daemon thread while ``healthy()`` is true (a hung loop stops the pings)."""
+        if not (self.enabled and self.watchdog_interval_s):
+            return
+
+        def loop() -> None:
+            while not self._stop.wait(self.watchdog_interval_s):
+                if healthy():
+                    self.notify("WATCHDOG=1")
+
+        self._thread = threading.Thread(target=loop, name="sd-watchdog", daemon=True)
+        self._thread.start()
+
+    def close(self) -> None:
+        self._stop.set()
+        if self._sock is not None:
+            self._sock.close()
+            self._sock = None
+
+
+_PRIORITY = {logging.DEBUG: 7, logging.INFO: 6, logging.WARNING: 4, logging.ERROR: 3, logging.CRITICAL: 2}
+
+
+class JournalFormatter(logging.Formatter):
+    """``<N>message`` for journald (which adds its own timestamp), or a timestamped line for a terminal."""
+
+    def __init__(self, journal: bool) -> None:
+        super().__init__("%(message)s" if journal else "%(asctime)s %(levelname)-7s %(name)s: %(message)s")
+        self.journal = journal
+
+    def format(self, record: logging.LogRecord) -> str:
+        text = super().format(record)
+        if not self.journal:
+            return text
+        prio = _PRIORITY.get(record.levelno, 6)
+        return "\n".join(f"<{prio}>{line}" for line in text.splitlines() or [""])
+
+
+def setup_logging(level: str | int = "INFO", environ: dict[str, str] | None = None) -> None:
+    """Log to stderr, in journald's format when stderr is connected to the journal."""
+    env = os.environ if environ is None else environ
+    handler = logging.StreamHandler(sys.stderr)
+    handler.setFormatter(JournalFormatter(journal=bool(env.get("JOURNAL_STREAM"))))
+    root = logging.getLogger()
+    root.handlers[:] = [handler]
+    root.setLevel(level if isinstance(level, int) else level.upper())

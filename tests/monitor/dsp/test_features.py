@@ -1,0 +1,120 @@
+"""Features: analytic truth for the time statistics, the envelope lines of synthetic impulse trains,
+invariance to gain, and refusals of windows that cannot give the features."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from monitor.dsp.features import (
+    FEATURE_VERSION,
+    FeatureVector,
+    extract_features,
+    feature_names,
+    time_features,
+)
+from simulator.errors import InputError
+from simulator.geometry import lookup_bearing
+from simulator.kinematics import defect_frequencies
+
+FS = 12_000.0
+SHAFT_HZ = 29.5
+GEOM = lookup_bearing("6205")
+
+
+def impulse_train(rate_hz: float, *, fs: float = FS, duration_s: float = 1.0, resonance_hz: float = 3000.0,
+                  noise: float = 0.05, seed: int = 0, mod_hz: float | None = None) -> np.ndarray:
+    """Decaying resonance excited at ``rate_hz`` (optionally amplitude-modulated at ``mod_hz``), plus noise.
+
+    The textbook model of a localised defect (McFadden & Smith, JSV 96 (1984) 69).
+    """
+    rng = np.random.default_rng(seed)
+    n = int(fs * duration_s)
+    t = np.arange(n) / fs
+    x = np.zeros(n)
+    # Impulses at exact (not sample-rounded) times: rounding to samples would jitter the period in a
+    # repeating pattern whose own envelope lines land on other families.
+    support = int(0.004 * fs)
+    for tk in np.arange(0.0, duration_s, 1.0 / rate_hz):
+        a = 1.0 if mod_hz is None else 1.0 + 0.8 * np.cos(2 * np.pi * mod_hz * tk)
+        i0 = int(math.ceil(tk * fs))
+        seg = t[i0 : i0 + support] - tk
+        x[i0 : i0 + support] += a * np.exp(-seg * 800.0) * np.sin(2 * np.pi * resonance_hz * seg)
+    return x / np.std(x) + noise * rng.standard_normal(n)
+
+
+def test_names_and_version_match_vector():
+    x = impulse_train(100.0)
+    fv = extract_features(x, FS, GEOM, SHAFT_HZ)
+    assert isinstance(fv, FeatureVector)
+    assert fv.names == feature_names()
+    assert fv.values.shape == (len(feature_names()),)
+    assert len(set(fv.names)) == len(fv.names)
+    assert fv.version == FEATURE_VERSION
+    assert np.all(np.isfinite(fv.values))
+
+
+def test_time_features_of_a_sine():
+    # A sine's statistics are known in closed form: crest √2, kurtosis 1.5, skewness 0,
+    # shape factor π/(2√2), impulse factor π/2. 1e-3: a 1000-cycle integer-period record is exact to
+    # rounding, except the sampled peak (a bin may miss the crest by cos(π f/fs) ≈ 1 − 3e-5).
+    t = np.arange(120_000) / FS
+    x = 2.0 * np.sin(2 * np.pi * 100.0 * t)
+    rms, peak, crest, kurt, skew, shape, impulse = time_features(x)
+    assert rms == pytest.approx(2 / math.sqrt(2), rel=1e-3)
+    assert peak == pytest.approx(2.0, rel=1e-3)
+    assert crest == pytest.approx(math.sqrt(2), rel=1e-3)
+    assert kurt == pytest.approx(1.5, rel=1e-3)
+    assert abs(skew) < 1e-3
+    assert shape == pytest.approx(math.pi / (2 * math.sqrt(2)), rel=1e-3)
+    assert impulse == pytest.approx(math.pi / 2, rel=1e-3)
+
+
+@pytest.mark.parametrize("family", ["bpfo", "bpfi", "two_bsf"])
+def test_impulse_train_lights_its_own_family(family):
+    f = defect_frequencies(GEOM, SHAFT_HZ)
+    rate = {"bpfo": f.bpfo, "bpfi": f.bpfi, "two_bsf": f.two_bsf}[family]
+    fv = extract_features(impulse_train(rate), FS, GEOM, SHAFT_HZ)
+    own = fv[f"env_{family}_h1_snr_db"]
+    others = [fv[f"env_{o}_h1_snr_db"] for o in ("bpfo", "bpfi", "two_bsf") if o != family]
+    # A periodic impulse train puts its envelope at its rate and harmonics: ~60 dB over the floor of this
+    # nearly noiseless record. The other families read noise: the maximum of ~13 bins over a median,
+    # measured at up to ~19 dB here (a tiny, smooth floor). A 30 dB gap separates the two without
+    # depending on that scatter.
+    assert own > 40.0
+    assert own - max(others) > 30.0
+    assert fv[f"env_{family}_h2_snr_db"] > 40.0
+
+
+def test_inner_race_sidebands_at_shaft_speed():
+    f = defect_frequencies(GEOM, SHAFT_HZ)
+    with_mod = extract_features(impulse_train(f.bpfi, mod_hz=SHAFT_HZ), FS, GEOM, SHAFT_HZ)
+    without = extract_features(impulse_train(f.bpfi), FS, GEOM, SHAFT_HZ)
+    # Load-zone modulation at fr puts lines at BPFI ± fr; an unmodulated train has none there.
+    # 10 dB is far above the few-dB scatter of a noise-floor reading.
+    assert with_mod["env_bpfi_sb_shaft_snr_db"] > without["env_bpfi_sb_shaft_snr_db"] + 10.0
+
+
+def test_dimensionless_features_ignore_gain():
+    x = impulse_train(107.0, seed=3)
+    a = extract_features(x, FS, GEOM, SHAFT_HZ)
+    b = extract_features(1000.0 * x, FS, GEOM, SHAFT_HZ)
+    for name in a.names:
+        if name in ("rms", "peak"):
+            assert b[name] == pytest.approx(1000.0 * a[name], rel=1e-9)
+        else:
+            # Everything else is a ratio: equal to rounding (1e-6 allows the log of tiny floors).
+            assert b[name] == pytest.approx(a[name], rel=1e-6, abs=1e-6)
+
+
+def test_refuses_bad_windows():
+    x = impulse_train(100.0)
+    with pytest.raises(InputError, match="too short"):
+        extract_features(x[:2000], FS, GEOM, SHAFT_HZ)
+    with pytest.raises(InputError, match="NaN"):
+        extract_features(np.where(np.arange(x.size) == 5, np.nan, x), FS, GEOM, SHAFT_HZ)
+    with pytest.raises(InputError, match="flat"):
+        extract_features(np.ones(x.size), FS, GEOM, SHAFT_HZ)
+    with pytest.raises(InputError, match="too low"):
+        extract_features(x, 1000.0, GEOM, SHAFT_HZ)

@@ -1,0 +1,303 @@
+"""`bearing-monitor rsm`: designs of experiments, response-surface fit with ANOVA, prediction, plots.
+
+    rsm fit TABLE.csv --response COL --terms "A,B,D,A*D,B*D" [--json] [--backward ALPHA] [--plot DIR] [-o M.json]
+    rsm predict M.json A=1 B=0 D=5000 [--json]
+    rsm alias --design kankar2011 [--terms 2fi]          which terms a design can estimate
+    rsm design ccd --factor A=0:1 --factor D=1000:5000:rpm [-o runs.csv]
+    rsm plot M.json --out DIR [--hold D=3000]
+
+TABLE may be ``table4``: the paper's Table 4 shipped with the package (PAPER.md §4).
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+
+from monitor.cli._output import print_json, table
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("rsm", help="designs of experiments, response-surface fit + ANOVA, predict, plots",
+                       description="Response-surface methodology as in Kankar et al. 2011 (PAPER.md §4–5).")
+    rs = p.add_subparsers(dest="rsm_command", metavar="ACTION", required=True)
+
+    f = rs.add_parser("fit", help="least-squares fit and type III ANOVA of a response surface")
+    f.add_argument("table", help="CSV with a header row (natural units), or 'table4' for the paper's Table 4")
+    f.add_argument("--response", required=True, help="response column, e.g. horizontal")
+    f.add_argument("--terms", required=True,
+                   help="comma-separated terms: factor columns, '*' products, '^2' squares, e.g. \"A,B,D,A*D,B*D\"; "
+                        "or linear / 2fi / quadratic over --factors")
+    f.add_argument("--factor", action="append", default=[], metavar="NAME=LOW:HIGH[:UNITS[:LABEL]]",
+                   help="coding of a factor (low → −1, high → +1); default: the data's min … max")
+    f.add_argument("--factors", default=None, metavar="A,B,C",
+                   help="all design factors (columns), also those no term uses: for linear/2fi/quadratic, "
+                        "the aliasing check and replicates")
+    units = f.add_mutually_exclusive_group()
+    units.add_argument("--coded-anova", dest="anova_units", action="store_const", const="coded",
+                       help="type III SS in coded units (the default; the paper's Tables 6–7)")
+    units.add_argument("--natural-anova", dest="anova_units", action="store_const", const="natural",
+                       help="type III SS in natural units, for comparison with packages that do not code")
+    f.set_defaults(anova_units="coded")
+    f.add_argument("--backward", type=float, default=None, metavar="ALPHA",
+                   help="backward elimination: drop the least significant term while its p > ALPHA")
+    f.add_argument("--no-hierarchy", action="store_true",
+                   help="with --backward, allow dropping a term that a remaining interaction contains")
+    f.add_argument("--plot", default=None, metavar="DIR", help="write PNGs: predicted vs actual, surfaces per factor pair")
+    f.add_argument("--hold", action="append", default=[], metavar="NAME=VALUE",
+                   help="with --plot, hold a factor at this natural value (default: its centre)")
+    f.add_argument("-o", "--output", default=None, metavar="MODEL.json", help="save the fitted model with its model card")
+    f.add_argument("--json", action="store_true", help="print one JSON object")
+    f.set_defaults(func=run_fit)
+
+    pr = rs.add_parser("predict", help="predict a response from a saved model")
+    pr.add_argument("model", help="MODEL.json written by 'rsm fit -o'")
+    pr.add_argument("values", nargs="+", metavar="NAME=VALUE",
+                    help="natural value of every model factor; several runs as NAME=v1,v2,...")
+    pr.add_argument("--level", type=float, default=0.95, help="confidence level of the intervals (default 0.95)")
+    pr.add_argument("--json", action="store_true")
+    pr.set_defaults(func=run_predict)
+
+    a = rs.add_parser("alias", help="which terms a design (or a table's runs) can estimate, and their aliases")
+    _design_args(a, required=False)
+    a.add_argument("--table", default=None, help="analyse the runs of this CSV (or 'table4') instead of a design")
+    a.add_argument("--factors", default=None, metavar="A,B,C", help="with --table: the factor columns")
+    a.add_argument("--terms", default="2fi", help="model whose estimability to check (default 2fi)")
+    a.add_argument("--json", action="store_true")
+    a.set_defaults(func=run_alias)
+
+    d = rs.add_parser("design", help="generate a design's runs (natural units) as a table or CSV")
+    _design_args(d, required=True)
+    d.add_argument("--coded", action="store_true", help="print coded (−1/+1) levels instead of natural units")
+    d.add_argument("-o", "--output", default=None, metavar="RUNS.csv")
+    d.add_argument("--json", action="store_true")
+    d.set_defaults(func=run_design)
+
+    pl = rs.add_parser("plot", help="PNG plots of a saved model")
+    pl.add_argument("model", help="MODEL.json")
+    pl.add_argument("--out", required=True, metavar="DIR")
+    pl.add_argument("--hold", action="append", default=[], metavar="NAME=VALUE")
+    pl.add_argument("--json", action="store_true")
+    pl.set_defaults(func=run_plot)
+
+
+def _design_args(p: argparse.ArgumentParser, required: bool) -> None:
+    kinds = ["kankar2011", "full", "fractional", "ccd", "bbd"]
+    p.add_argument("--design", required=required, choices=kinds,
+                   help="kankar2011 (the paper's 8 runs), full 2^k, fractional 2^(k-p), ccd, bbd")
+    p.add_argument("--factor", action="append", default=[], metavar="NAME=LOW:HIGH[:UNITS[:LABEL]]")
+    p.add_argument("--generators", default=None, metavar="D=ABC,...", help="fractional (or ccd cube) generators")
+    p.add_argument("--levels", type=int, default=2, help="full factorial: levels per factor (default 2)")
+    p.add_argument("--alpha", default="rotatable", help="ccd: rotatable, orthogonal, face or a number")
+    p.add_argument("--centre", type=int, default=None, help="centre runs (defaults: full/fractional 0, ccd 4, bbd 3)")
+
+
+def _make_design(args):
+    from models.doe import Factor, make_design
+
+    factors = [Factor.parse(s) for s in args.factor]
+    opts = {"levels": args.levels}
+    if args.generators:
+        opts["generators"] = [g.strip() for g in args.generators.split(",") if g.strip()]
+    if args.centre is not None:
+        opts["centre_points"] = args.centre
+    if args.design == "ccd":
+        try:
+            opts["alpha"] = float(args.alpha)
+        except ValueError:
+            opts["alpha"] = args.alpha
+    return make_design(args.design, factors or None, **opts)
+
+
+def _pairs(items: list[str], what: str, allow_lists: bool = False) -> dict:
+    from simulator.errors import InputError
+
+    out = {}
+    for s in items:
+        k, eq, v = s.partition("=")
+        if not eq or not k.strip():
+            raise InputError(f"bad {what} {s!r}: write NAME=VALUE")
+        try:
+            vals = [float(x) for x in v.split(",")] if allow_lists else [float(v)]
+        except ValueError:
+            raise InputError(f"bad {what} {s!r}: {v!r} is not a number") from None
+        out[k.strip()] = vals if allow_lists else vals[0]
+    return out
+
+
+def run_fit(args: argparse.Namespace) -> int:
+    from models.doe import Factor
+    from models.rsm import fit_table
+    from simulator.errors import InputError
+
+    factors = [Factor.parse(s) for s in args.factor]
+    if args.factors:
+        from models.doe import kankar2011_factors
+        from models.rsm import PACKAGED_TABLES, resolve_table
+
+        _, path = resolve_table(args.table)
+        defaults = {f.name: f for f in kankar2011_factors()} if path.resolve() == PACKAGED_TABLES["table4"].resolve() else {}
+        given = {f.name for f in factors}
+        names = [n.strip() for n in args.factors.split(",") if n.strip()]
+        data, _ = resolve_table(args.table)
+        for n in names:
+            if n in given:
+                continue
+            if n in defaults:
+                factors.append(defaults[n])
+                continue
+            if n not in data:
+                raise InputError(f"--factors: no column {n!r} in {args.table}")
+            try:
+                lo, hi = float(min(data[n])), float(max(data[n]))
+            except (TypeError, ValueError):
+                raise InputError(f"--factors: column {n!r} is not numeric") from None
+            factors.append(Factor(n, lo, hi))
+        order = {n: i for i, n in enumerate(names)}
+        factors.sort(key=lambda f: order.get(f.name, len(order)))
+    surface = fit_table(args.table, args.response, args.terms, factors or None,
+                        backward_alpha=args.backward, hierarchical=not args.no_hierarchy,
+                        anova_units=args.anova_units)
+    paths = []
+    if args.plot:
+        from models.plots import plot_all
+
+        paths = plot_all(surface, args.plot, _pairs(args.hold, "--hold"))
+    if args.output:
+        try:
+            surface.save(args.output)
+        except OSError as exc:
+            raise InputError(f"cannot write {args.output}: {exc.strerror or exc}") from None
+    if args.json:
+        d = surface.to_dict()
+        if paths:
+            d["plots"] = [str(p) for p in paths]
+        print_json(d)
+        return 0
+    print(surface.report())
+    for p in paths:
+        print(f"wrote {p}")
+    if args.output:
+        print(f"wrote {args.output}")
+    return 0
+
+
+def run_predict(args: argparse.Namespace) -> int:
+    from models.rsm import load_surface
+
+    surface = load_surface(args.model)
+    pts = _pairs(args.values, "value", allow_lists=True)
+    res = surface.predict_interval(pts, args.level)
+    warnings = surface.outside_range(pts)
+    n = len(res["prediction"])
+    cols = {k: (v * n if len(v) == 1 else v) for k, v in pts.items()}
+    rows = []
+    for i in range(n):
+        row = {k: cols[k][i] for k in surface.model_factors}
+        row["prediction"] = float(res["prediction"][i])
+        if res["se_mean"] is not None:
+            row.update(se_mean=float(res["se_mean"][i]), ci_low=float(res["ci"][0][i]), ci_high=float(res["ci"][1][i]),
+                       pi_low=float(res["pi"][0][i]), pi_high=float(res["pi"][1][i]))
+        rows.append(row)
+    if res["se_mean"] is None:
+        warnings.append("the model has no residual degrees of freedom: no intervals")
+    if args.json:
+        print_json({"response": surface.response, "level": args.level, "predictions": rows,
+                    "prediction": rows[0]["prediction"] if n == 1 else None, "warnings": warnings})
+        return 0
+    header = surface.model_factors + [surface.response]
+    if res["se_mean"] is not None:
+        pct = f"{100 * args.level:g}%"
+        header += ["se(mean)", f"{pct} CI", f"{pct} PI"]
+    out = []
+    for r in rows:
+        line = [f"{r[k]:g}" for k in surface.model_factors] + [f"{r['prediction']:.6g}"]
+        if "se_mean" in r:
+            line += [f"{r['se_mean']:.3g}", f"{r['ci_low']:.4g} … {r['ci_high']:.4g}", f"{r['pi_low']:.4g} … {r['pi_high']:.4g}"]
+        out.append(line)
+    print(table(out, header))
+    for w in warnings:
+        print(f"! {w}", file=sys.stderr)
+    return 0
+
+
+def run_alias(args: argparse.Namespace) -> int:
+    from simulator.errors import InputError
+
+    if args.table:
+        from models.doe import Design, Factor, kankar2011_factors
+        from models.rsm import PACKAGED_TABLES, resolve_table
+
+        data, path = resolve_table(args.table)
+        if path.resolve() == PACKAGED_TABLES["table4"].resolve() and not args.factors:
+            factors = list(kankar2011_factors())
+        else:
+            if not args.factors:
+                raise InputError("with --table give --factors A,B,C (the factor columns)")
+            factors = []
+            for n in [x.strip() for x in args.factors.split(",") if x.strip()]:
+                if n not in data:
+                    raise InputError(f"no column {n!r} in {args.table}")
+                try:
+                    col = [float(v) for v in data[n]]
+                except (TypeError, ValueError):
+                    raise InputError(f"column {n!r} is not numeric") from None
+                if min(col) == max(col):
+                    raise InputError(f"column {n!r} is constant")
+                factors.append(Factor(n, min(col), max(col)))
+        import numpy as np
+
+        design = Design.from_natural(str(path), factors, np.column_stack([data[f.name] for f in factors]))
+    elif args.design:
+        design = _make_design(args)
+    else:
+        raise InputError("give --design NAME or --table CSV")
+    al = design.alias_structure(args.terms)
+    if args.json:
+        d = al.to_dict()
+        d.update(design=design.name, description=design.description, **design.info)
+        print_json(d)
+        return 0
+    print(f"{design.name}: {design.description}")
+    for k, v in design.info.items():
+        if k == "defining_relation":
+            print("defining relation: " + ", ".join(v))
+    print(al.describe())
+    return 0
+
+
+def run_design(args: argparse.Namespace) -> int:
+    from simulator.errors import InputError
+
+    design = _make_design(args)
+    values = design.coded if args.coded else design.natural
+    if args.output:
+        try:
+            design.to_csv(args.output, coded=args.coded)
+        except OSError as exc:
+            raise InputError(f"cannot write {args.output}: {exc.strerror or exc}") from None
+    if args.json:
+        print_json({"design": design.name, "description": design.description, "units": "coded" if args.coded else "natural",
+                    "factors": [f.to_dict() for f in design.factors], "runs": values.tolist(), **design.info})
+        return 0
+    print(f"{design.name}: {design.description}")
+    for f in design.factors:
+        print(f"  {f.describe()}")
+    print(table([[i] + [float(v) for v in row] for i, row in enumerate(values, start=1)],
+                ["run"] + design.factor_names))
+    if args.output:
+        print(f"wrote {args.output}")
+    return 0
+
+
+def run_plot(args: argparse.Namespace) -> int:
+    from models.plots import plot_all
+    from models.rsm import load_surface
+
+    surface = load_surface(args.model)
+    paths = plot_all(surface, args.out, _pairs(args.hold, "--hold"))
+    if args.json:
+        print_json({"plots": [str(p) for p in paths]})
+    else:
+        for p in paths:
+            print(f"wrote {p}")
+    return 0

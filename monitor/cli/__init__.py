@@ -17,6 +17,7 @@ from simulator.errors import BearingMonitorError
 COMMAND_MODULES = [
     "monitor.cli.freqs",
     "monitor.cli.router",
+    "monitor.cli.rsm",
     "monitor.cli.bench",
 ]
 

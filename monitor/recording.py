@@ -1,0 +1,497 @@
+"""MCAP recording, reading and salvage (DESIGN.md: one channel per key, ``log_time`` = block t0 in ns).
+
+`Recorder` writes raw blocks (the very wire bytes, with a registered schema describing the format),
+diagnoses, alerts and features as JSON channels (``jsonschema`` schemas from the pydantic models, which
+Foxglove/Lichtblick can decode and plot), and a metadata record ``bearing-monitor`` with the bearing and
+sensor configuration at the start of every segment, so each segment is self-describing. Chunks are zstd
+compressed and flushed at least every ``flush_interval_s`` (1 s), by the writing thread or by a small
+background flusher when writes pause; segments rotate by size and age; the oldest finished segments are
+deleted to keep the total under ``retention_max_bytes``.
+
+A segment being written is named ``*.mcap.part``; `Recorder.close` finishes it (summary, footer) and renames
+it to ``*.mcap``. A ``.part`` left by a SIGKILL is salvaged by `salvage` (the recorder runs it on start):
+FIELD_NOTES -- the default reader raises on a cut file, and a non-seeking reader in log-time order returns
+nothing; a plain record stream yields everything up to the unfinished chunk, which is copied into a new,
+properly finished file. At most the last flush interval is lost.
+
+`RecordingReader` reads a finished, cut, or salvaged file (or a directory of segments) for replay and for
+`load_signal` (the ``.mcap`` reader of ``bearing-monitor diagnose``).
+"""
+from __future__ import annotations
+
+import json
+import os
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Iterable, Iterator
+
+import numpy as np
+
+from monitor import wire
+from monitor.dsp.block import Block
+from monitor.keys import key_matches
+from simulator.errors import InputError
+
+RAW_SCHEMA_NAME = "bearing_monitor.RawBlock"
+RAW_SCHEMA_ENCODING = "bearing-monitor/wire-spec"  # the schema data is the format's text description
+RAW_MESSAGE_ENCODING = "bearing-monitor/raw-block"
+JSON_ENCODING = "json"
+METADATA_NAME = "bearing-monitor"
+PROFILE = "bearing-monitor"
+PART_SUFFIX = ".part"
+
+KIND_RAW, KIND_JSON = "raw", "json"
+
+
+class RecordingError(InputError):
+    """A recording that cannot be read or written as asked."""
+
+
+def _raw_schema_text() -> bytes:
+    return (f"bearing-monitor raw block, wire format version {wire.FORMAT_VERSION} "
+            f"(monitor/wire.py):\n{wire.__doc__.split('CAN-FD framing')[0].strip()}\n").encode()
+
+
+@dataclass
+class RecorderStats:
+    messages: int = 0
+    raw_blocks: int = 0
+    bytes_in: int = 0
+    flushes: int = 0
+    segments: int = 0
+    deleted_segments: int = 0
+    salvaged: list[str] = field(default_factory=list)
+
+    def as_dict(self) -> dict[str, Any]:
+        return dict(self.__dict__)
+
+
+class _Segment:
+    """One open MCAP file: writer, its schema/channel ids, open time."""
+
+    def __init__(self, path: Path, chunk_size: int, compression: str) -> None:
+        from mcap.writer import CompressionType, Writer
+
+        self.path = path
+        self.file = open(path, "wb")
+        comp = {"zstd": CompressionType.ZSTD, "none": CompressionType.NONE, "lz4": CompressionType.LZ4}[compression]
+        self.writer = Writer(self.file, chunk_size=chunk_size, compression=comp)
+        self.writer.start(profile=PROFILE, library="bearing-monitor")
+        self.schemas: dict[str, int] = {}
+        self.channels: dict[str, int] = {}
+        self.opened = time.monotonic()
+        self.messages = 0
+
+    def size(self) -> int:
+        return self.file.tell()
+
+
+class Recorder:
+    """Record keyed payloads into rotating, crash-safe MCAP segments.
+
+    Parameters
+    ----------
+    directory : path
+        Where segments go (created if missing).
+    metadata : dict, optional
+        The bearing/sensor configuration; written as the ``bearing-monitor`` metadata record of every
+        segment (values that are not strings are stored as JSON).
+    prefix : str
+        Segment file names are ``<prefix>-<UTC time>-<index>.mcap``.
+    segment_max_bytes, segment_max_age_s : int, float
+        Rotate to a new segment when the current one reaches either.
+    retention_max_bytes : int or None
+        Delete the oldest finished segments (with this prefix) while the directory's total exceeds it.
+    flush_interval_s : float
+        Longest time a written message may sit in memory; bounds what a SIGKILL loses.
+    salvage_on_start : bool
+        Salvage the ``.part`` segments a killed recorder left in ``directory`` before starting.
+    """
+
+    def __init__(self, directory: str | os.PathLike, *, metadata: dict[str, Any] | None = None,
+                 prefix: str = "bearing-monitor", segment_max_bytes: int = 256 << 20,
+                 segment_max_age_s: float = 3600.0, retention_max_bytes: int | None = None,
+                 flush_interval_s: float = 1.0, compression: str = "zstd", chunk_size: int = 1 << 20,
+                 salvage_on_start: bool = True) -> None:
+        if flush_interval_s <= 0 or segment_max_bytes <= 0 or segment_max_age_s <= 0:
+            raise RecordingError("flush_interval_s, segment_max_bytes and segment_max_age_s must be > 0")
+        if compression not in ("zstd", "none", "lz4"):
+            raise RecordingError(f"compression must be zstd, lz4 or none, got {compression!r}")
+        self.directory = Path(directory)
+        self.directory.mkdir(parents=True, exist_ok=True)
+        self.metadata = {k: v if isinstance(v, str) else json.dumps(v, separators=(",", ":"))
+                         for k, v in (metadata or {}).items()}
+        self.prefix = prefix
+        self.segment_max_bytes = segment_max_bytes
+        self.segment_max_age_s = segment_max_age_s
+        self.retention_max_bytes = retention_max_bytes
+        self.flush_interval_s = flush_interval_s
+        self.compression = compression
+        self.chunk_size = chunk_size
+        self.stats = RecorderStats()
+        self._lock = threading.RLock()
+        self._index = 0
+        self._segment: _Segment | None = None
+        self._dirty = False
+        self._last_flush = time.monotonic()
+        self._closed = False
+        if salvage_on_start:
+            for res in salvage_directory(self.directory, self.prefix):
+                self.stats.salvaged.append(str(res.output))
+        self._open_segment()
+        self._stop = threading.Event()
+        self._flusher = threading.Thread(target=self._flush_loop, name="mcap-flusher", daemon=True)
+        self._flusher.start()
+
+    # -- segments
+    def _open_segment(self) -> None:
+        stamp = time.strftime("%Y%m%dT%H%M%S", time.gmtime()) + f"{time.time() % 1:.6f}"[1:]
+        path = self.directory / f"{self.prefix}-{stamp}Z-{self._index:04d}.mcap{PART_SUFFIX}"
+        self._index += 1
+        seg = _Segment(path, self.chunk_size, self.compression)
+        seg.writer.add_metadata(METADATA_NAME, {"format_version": str(wire.FORMAT_VERSION), **self.metadata})
+        seg.writer.flush()
+        self._segment = seg
+        self.stats.segments += 1
+
+    def _finish_segment(self) -> Path | None:
+        seg = self._segment
+        if seg is None:
+            return None
+        self._segment = None
+        seg.writer.finish()
+        seg.file.flush()
+        os.fsync(seg.file.fileno())
+        seg.file.close()
+        final = seg.path.with_name(seg.path.name[: -len(PART_SUFFIX)])
+        os.replace(seg.path, final)
+        return final
+
+    def _rotate_if_due(self) -> None:
+        seg = self._segment
+        if seg.messages and (seg.size() >= self.segment_max_bytes
+                             or time.monotonic() - seg.opened >= self.segment_max_age_s):
+            self._finish_segment()
+            self._enforce_retention()
+            self._open_segment()
+
+    def _enforce_retention(self) -> None:
+        if self.retention_max_bytes is None:
+            return
+        done = sorted(self.directory.glob(f"{self.prefix}-*.mcap"))
+        current = self._segment.size() if self._segment else 0
+        total = current + sum(p.stat().st_size for p in done)
+        for p in done:
+            if total <= self.retention_max_bytes:
+                break
+            total -= p.stat().st_size
+            p.unlink()
+            self.stats.deleted_segments += 1
+
+    def _channel(self, topic: str, kind: str, schema_name: str, schema_json: dict | None) -> int:
+        seg = self._segment
+        cid = seg.channels.get(topic)
+        if cid is not None:
+            return cid
+        sid = seg.schemas.get(schema_name)
+        if sid is None:
+            if kind == KIND_RAW:
+                sid = seg.writer.register_schema(RAW_SCHEMA_NAME, RAW_SCHEMA_ENCODING, _raw_schema_text())
+            else:
+                data = json.dumps(schema_json or {"type": "object"}).encode()
+                sid = seg.writer.register_schema(schema_name, "jsonschema", data)
+            seg.schemas[schema_name] = sid
+        encoding = RAW_MESSAGE_ENCODING if kind == KIND_RAW else JSON_ENCODING
+        cid = seg.writer.register_channel(topic, encoding, sid, {"kind": kind})
+        seg.channels[topic] = cid
+        return cid
+
+    # -- writing
+    def _write(self, topic: str, kind: str, schema_name: str, schema_json: dict | None, data: bytes,
+               log_time_ns: int) -> None:
+        now = time.time_ns()
+        with self._lock:
+            if self._closed:
+                raise RecordingError("recorder is closed")
+            cid = self._channel(topic, kind, schema_name, schema_json)
+            self._segment.writer.add_message(cid, log_time=int(log_time_ns), data=data, publish_time=now)
+            self._segment.messages += 1
+            self.stats.messages += 1
+            self.stats.bytes_in += len(data)
+            self._dirty = True
+            if time.monotonic() - self._last_flush >= self.flush_interval_s:
+                self._flush_locked()
+            self._rotate_if_due()
+
+    def write_raw(self, key: str, payload: bytes, log_time_ns: int | None = None) -> None:
+        """Record a raw-block payload as received (validated; ``log_time`` = its t0 unless given)."""
+        header = wire.decode_header(payload)
+        self._write(key, KIND_RAW, RAW_SCHEMA_NAME, None, bytes(payload),
+                    header.t0_ns if log_time_ns is None else log_time_ns)
+        self.stats.raw_blocks += 1
+
+    def write_json(self, key: str, obj: Any, log_time_ns: int | None = None, schema_name: str | None = None) -> None:
+        """Record a pydantic model (its JSON schema registered) or a JSON-able dict on channel ``key``."""
+        if hasattr(obj, "model_dump_json"):
+            data = obj.model_dump_json().encode()
+            schema_name = schema_name or type(obj).__name__
+            schema_json = type(obj).model_json_schema()
+        else:
+            data = json.dumps(obj, separators=(",", ":"), allow_nan=False).encode()
+            schema_name = schema_name or "bearing_monitor.Json"
+            schema_json = None
+        self._write(key, KIND_JSON, schema_name, schema_json, data,
+                    time.time_ns() if log_time_ns is None else log_time_ns)
+
+    # -- flushing and closing
+    def _flush_locked(self) -> None:
+        if self._segment is not None and self._dirty:
+            self._segment.writer.flush()
+            self.stats.flushes += 1
+        self._dirty = False
+        self._last_flush = time.monotonic()
+
+    def flush(self) -> None:
+        with self._lock:
+            if not self._closed:
+                self._flush_locked()
+
+    def _flush_loop(self) -> None:
+        period = self.flush_interval_s / 4  # so a pause in writes still leaves data <= interval in memory
+        while not self._stop.wait(period):
+            with self._lock:
+                if self._closed:
+                    return
+                if self._dirty and time.monotonic() - self._last_flush >= self.flush_interval_s * 0.75:
+                    self._flush_locked()
+                if self._segment is not None:
+                    self._rotate_if_due()
+
+    @property
+    def current_path(self) -> Path | None:
+        return self._segment.path if self._segment else None
+
+    def close(self) -> Path | None:
+        """Finish the current segment (summary + footer, renamed to ``.mcap``); idempotent."""
+        with self._lock:
+            if self._closed:
+                return None
+            self._closed = True
+            path = self._finish_segment()
+        self._stop.set()
+        self._enforce_retention()
+        return path
+
+    def __enter__(self) -> "Recorder":
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+# -------------------------------------------------------------------------------------------- salvage
+
+@dataclass
+class SalvageResult:
+    source: Path
+    output: Path
+    messages: int
+    error: str  # why reading stopped ("" if the file ended cleanly)
+
+
+def salvage(path: str | os.PathLike, output: str | os.PathLike | None = None) -> SalvageResult:
+    """Copy every complete record of a cut MCAP file into a new, finished file.
+
+    Reads with mcap's `StreamReader` (a plain record stream; no summary, no time ordering) until the file
+    ends or a record is cut, re-registering schemas and channels in a fresh `Writer`. The source is removed
+    once the copy is finished. Returns what was copied and why reading stopped.
+    """
+    from mcap.records import Channel, Message as McapMessage, Metadata, Schema
+    from mcap.stream_reader import StreamReader
+    from mcap.writer import Writer
+
+    src = Path(path)
+    if output is None:
+        name = src.name[: -len(PART_SUFFIX)] if src.name.endswith(PART_SUFFIX) else src.stem + "-salvaged.mcap"
+        output = src.with_name(name)
+    out = Path(output)
+    tmp = out.with_name(out.name + ".salvage")
+    schema_ids: dict[int, int] = {}
+    channel_ids: dict[int, int] = {}
+    count, error = 0, ""
+    with open(src, "rb") as f, open(tmp, "wb") as g:
+        writer = Writer(g)
+        writer.start(profile=PROFILE, library="bearing-monitor salvage")
+        # 1 GiB: larger than any chunk we write (1 MiB) or metadata, so only a corrupt length hits it.
+        reader = StreamReader(f, record_size_limit=1 << 30)
+        try:
+            for rec in reader.records:
+                if isinstance(rec, Schema):
+                    schema_ids[rec.id] = writer.register_schema(rec.name, rec.encoding, rec.data)
+                elif isinstance(rec, Channel):
+                    channel_ids[rec.id] = writer.register_channel(rec.topic, rec.message_encoding,
+                                                                  schema_ids.get(rec.schema_id, 0), rec.metadata)
+                elif isinstance(rec, McapMessage):
+                    if rec.channel_id in channel_ids:
+                        writer.add_message(channel_ids[rec.channel_id], rec.log_time, rec.data,
+                                           rec.publish_time, rec.sequence)
+                        count += 1
+                elif isinstance(rec, Metadata):
+                    writer.add_metadata(rec.name, rec.metadata)
+        except Exception as exc:  # the cut: EndOfFile, a short chunk, a zstd frame without its end...
+            error = f"{type(exc).__name__}: {exc}"[:200]
+        writer.finish()
+        g.flush()
+        os.fsync(g.fileno())
+    os.replace(tmp, out)
+    if src != out:
+        src.unlink()
+    return SalvageResult(src, out, count, error)
+
+
+def salvage_directory(directory: str | os.PathLike, prefix: str = "") -> list[SalvageResult]:
+    """Salvage every ``<prefix>*.mcap.part`` in ``directory`` (what a killed recorder left)."""
+    return [salvage(p) for p in sorted(Path(directory).glob(f"{prefix}*.mcap{PART_SUFFIX}"))]
+
+
+# -------------------------------------------------------------------------------------------- reading
+
+@dataclass(frozen=True)
+class RecordedMessage:
+    topic: str
+    kind: str           # "raw" or "json"
+    log_time_ns: int
+    publish_time_ns: int
+    data: bytes
+
+
+def _segments(path: Path) -> list[Path]:
+    if path.is_dir():
+        files = sorted(list(path.glob("*.mcap")) + list(path.glob(f"*.mcap{PART_SUFFIX}")))
+        if not files:
+            raise RecordingError(f"no .mcap segments in {path}")
+        return files
+    if not path.exists():
+        raise RecordingError(f"no such recording: {path}")
+    return [path]
+
+
+class RecordingReader:
+    """Messages and metadata of a recording: one file (finished, cut or salvaged) or a directory of segments."""
+
+    def __init__(self, path: str | os.PathLike) -> None:
+        self.path = Path(path)
+        self.files = _segments(self.path)
+
+    def metadata(self) -> dict[str, Any]:
+        """The ``bearing-monitor`` metadata record of the first segment, JSON values decoded."""
+        from mcap.records import Metadata
+
+        for rec in self._records(self.files[0]):
+            if isinstance(rec, Metadata) and rec.name == METADATA_NAME:
+                out: dict[str, Any] = {}
+                for k, v in rec.metadata.items():
+                    try:
+                        out[k] = json.loads(v)
+                    except ValueError:
+                        out[k] = v
+                return out
+        return {}
+
+    @staticmethod
+    def _records(file: Path) -> Iterator[Any]:
+        from mcap.stream_reader import StreamReader
+
+        with open(file, "rb") as f:
+            reader = StreamReader(f, record_size_limit=1 << 30)
+            try:
+                yield from reader.records
+            except Exception as exc:  # a cut file: everything up to the cut has been yielded
+                if not file.name.endswith(PART_SUFFIX) and not _is_cut(exc):
+                    raise RecordingError(f"{file}: {exc}") from exc
+
+    def iter_messages(self, key_expr: str | None = None, kinds: Iterable[str] | None = None) -> Iterator[RecordedMessage]:
+        """Messages in file order (the recorder writes in arrival order), filtered by key expression/kind."""
+        from mcap.records import Channel, Message as McapMessage
+
+        wanted = set(kinds) if kinds is not None else None
+        for file in self.files:
+            channels: dict[int, tuple[str, str]] = {}
+            for rec in self._records(file):
+                if isinstance(rec, Channel):
+                    kind = KIND_RAW if rec.message_encoding == RAW_MESSAGE_ENCODING else KIND_JSON
+                    channels[rec.id] = (rec.topic, kind)
+                elif isinstance(rec, McapMessage):
+                    topic, kind = channels.get(rec.channel_id, ("", ""))
+                    if not topic or (wanted is not None and kind not in wanted):
+                        continue
+                    if key_expr is not None and not key_matches(key_expr, topic):
+                        continue
+                    yield RecordedMessage(topic, kind, rec.log_time, rec.publish_time, rec.data)
+
+    def topics(self) -> dict[str, str]:
+        """topic -> kind of every channel in the recording."""
+        from mcap.records import Channel
+
+        out: dict[str, str] = {}
+        for file in self.files:
+            for rec in self._records(file):
+                if isinstance(rec, Channel):
+                    out[rec.topic] = KIND_RAW if rec.message_encoding == RAW_MESSAGE_ENCODING else KIND_JSON
+        return out
+
+
+def _is_cut(exc: Exception) -> bool:
+    from mcap.exceptions import EndOfFile
+
+    return isinstance(exc, EndOfFile)
+
+
+def load_signal(path: str | os.PathLike, channel: str | None = None) -> tuple[Block, dict[str, Any]]:
+    """One channel of a recording as a single `Block`, plus the recording's metadata (for ``diagnose``).
+
+    Parameters
+    ----------
+    path : path to a ``.mcap`` file or a directory of segments
+    channel : str, optional
+        A raw topic (``plant/s/m/b/accel/x``) or its dotted channel id (``m.b.accel_x``); default: the first
+        raw topic in sorted order.
+
+    Returns
+    -------
+    block : Block
+        Consecutive blocks of that topic concatenated (t0 and fs of the first; ``seq`` of the first).
+    info : dict
+        ``metadata`` (the config record), ``topic``, ``blocks``, ``sequence_gaps``.
+
+    Raises `RecordingError` if there is no raw channel, the channel is unknown, or fs changes mid-recording.
+    """
+    from monitor.keys import parse_raw_key
+
+    reader = RecordingReader(path)
+    raw_topics = sorted(t for t, k in reader.topics().items() if k == KIND_RAW)
+    if not raw_topics:
+        raise RecordingError(f"{path}: no raw-block channels")
+    if channel is None:
+        topic = raw_topics[0]
+    else:
+        by_channel = {parse_raw_key(t).channel: t for t in raw_topics}
+        topic = channel if channel in raw_topics else by_channel.get(channel)
+        if topic is None:
+            raise RecordingError(f"{path}: no channel {channel!r}; raw channels: {', '.join(raw_topics)}")
+    parts, fs, first, last_seq, gaps, units = [], None, None, None, 0, "m/s^2"
+    for msg in reader.iter_messages(topic, kinds=[KIND_RAW]):
+        b = wire.decode(msg.data)
+        if fs is None:
+            fs, first, units = b.fs, b, b.units
+        elif b.fs != fs:
+            raise RecordingError(f"{topic}: sample rate changes from {fs} to {b.fs} Hz at block {b.seq}")
+        if last_seq is not None and b.seq > last_seq + 1:
+            gaps += b.seq - last_seq - 1
+        last_seq = b.seq
+        parts.append(b.samples)
+    samples = np.concatenate(parts)
+    block = Block(samples, fs, first.t0_ns, parse_raw_key(topic).channel, units, first.seq, ("mcap.load_signal",))
+    return block, {"metadata": reader.metadata(), "topic": topic, "blocks": len(parts), "sequence_gaps": gaps}

@@ -1,0 +1,170 @@
+"""Zenoh transport (eclipse-zenoh 1.x): peer, client, or router, endpoints from config, no multicast scouting.
+
+FIELD_NOTES, all of which bit on this machine and shape this file:
+
+* the subscriber callback runs on zenoh's network thread: it only copies the payload into a bounded
+  `Inbox` and counts what does not fit; analysing there stalls BLOCK publishers and gets the link closed;
+* a session with a Python callback keeps a non-daemon thread alive, so an unclosed session hangs the
+  process at exit: `shutdown` closes it, the transport is a context manager, and an ``atexit`` hook closes
+  anything left open;
+* a peer with nothing to listen on or connect to opens anyway and silently drops every put: refused here
+  at start-up, like a client without ``connect``;
+* payloads are bytes; timestamps travel in the wire header (``z_serialize(int)`` is 32-bit).
+
+Besides the `Transport` API, zenoh offers what the daemon needs for late joiners and liveness:
+`declare_queryable`, `query`, `declare_token`, and `subscribe_liveliness`.
+"""
+from __future__ import annotations
+
+import atexit
+import json
+import re
+import time
+from typing import Callable, Literal
+
+from pydantic import Field, field_validator, model_validator
+
+from monitor.transports.base import Inbox, Message, Transport, TransportOperationError, TransportOptions
+
+_ENDPOINT = re.compile(r"^(tcp|udp|tls|quic|ws|unixsock-stream)/\S+$")
+_log_initialised = False
+
+
+class ZenohOptions(TransportOptions):
+    mode: Literal["peer", "client", "router"] = "peer"
+    listen: list[str] = Field(default_factory=list, description="endpoints to listen on, e.g. tcp/127.0.0.1:7447")
+    connect: list[str] = Field(default_factory=list, description="endpoints to connect to")
+    multicast_scouting: bool = Field(False, description="UDP multicast discovery; off: endpoints are explicit")
+    queue_size: int = Field(4096, ge=1, le=1_000_000, description="subscriber inbox capacity in messages")
+    congestion: Literal["block", "drop"] = Field(
+        "block", description="publisher congestion control: block keeps every block when the link is slow")
+    express: bool = Field(False, description="send at once instead of batching (lower latency, more packets)")
+
+    @field_validator("listen", "connect")
+    @classmethod
+    def _endpoints(cls, value: list[str]) -> list[str]:
+        for ep in value:
+            if not _ENDPOINT.match(ep):
+                raise ValueError(f"endpoint {ep!r} is not of the form tcp/HOST:PORT (or udp/, tls/, quic/, ws/)")
+        return value
+
+    @model_validator(mode="after")
+    def _reachable(self) -> "ZenohOptions":
+        if self.mode == "client" and not self.connect:
+            raise ValueError("a client needs at least one 'connect' endpoint (a router or peer)")
+        if self.mode in ("peer", "router") and not (self.listen or self.connect or self.multicast_scouting):
+            raise ValueError(f"a {self.mode} with no 'listen' or 'connect' endpoint and no multicast scouting "
+                             "reaches nobody (zenoh would open and silently drop every put)")
+        return self
+
+
+def zenoh_config(options: ZenohOptions):
+    """The `zenoh.Config` for ``options`` (values go in as JSON5, FIELD_NOTES: ``json.dumps``)."""
+    import zenoh
+
+    cfg = zenoh.Config()
+    cfg.insert_json5("mode", json.dumps(options.mode))
+    cfg.insert_json5("scouting/multicast/enabled", json.dumps(options.multicast_scouting))
+    cfg.insert_json5("listen/endpoints", json.dumps(options.listen))
+    cfg.insert_json5("connect/endpoints", json.dumps(options.connect))
+    return cfg
+
+
+class ZenohTransport(Transport):
+    kind = "zenoh"
+    Options = ZenohOptions
+    options: ZenohOptions
+
+    def _open(self) -> None:
+        import zenoh
+
+        global _log_initialised
+        if not _log_initialised:
+            zenoh.init_log_from_env_or("error")
+            _log_initialised = True
+        self._zenoh = zenoh
+        self._inbox = Inbox(self.options.queue_size, self.stats)
+        self._publishers: dict[str, object] = {}
+        self._entities: list[object] = []
+        self._congestion = (zenoh.CongestionControl.BLOCK if self.options.congestion == "block"
+                            else zenoh.CongestionControl.DROP)
+        self.session = zenoh.open(zenoh_config(self.options))
+        atexit.register(self.shutdown)
+
+    def _on_sample(self, sample) -> None:
+        # Runs on zenoh's network thread: copy and enqueue only, never block (see module docstring).
+        self._inbox.offer(Message(str(sample.key_expr), sample.payload.to_bytes(), time.time_ns()))
+
+    def _subscribe(self, key_expr: str) -> None:
+        self._entities.append(self.session.declare_subscriber(key_expr, self._on_sample))
+
+    def _publisher(self, key: str):
+        pub = self._publishers.get(key)
+        if pub is None:
+            pub = self.session.declare_publisher(key, congestion_control=self._congestion,
+                                                 express=self.options.express)
+            self._publishers[key] = pub
+        return pub
+
+    def _send(self, key: str, payload: bytes, timeout: float | None) -> None:
+        # zenoh's put has no timeout: with congestion "block" it waits for the link; "drop" never waits.
+        try:
+            self._publisher(key).put(payload)
+        except self._zenoh.ZError as exc:
+            raise TransportOperationError(f"zenoh put on {key}: {exc}") from exc
+
+    def _recv(self, timeout: float) -> Message | None:
+        return self._inbox.get(timeout)
+
+    def wait_ready(self, key: str, timeout: float = 5.0) -> bool:
+        """Wait until a subscriber matches ``key`` (``matching_status`` is always truthy: use ``.matching``)."""
+        self._check_open()
+        pub = self._publisher(key)
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            if pub.matching_status.matching:
+                return True
+            time.sleep(0.01)
+        return bool(pub.matching_status.matching)
+
+    # -- zenoh-only services used by the daemon and the CLI
+    def declare_queryable(self, key: str, answer: Callable[[], bytes]) -> None:
+        """Answer queries on ``key`` with ``answer()`` (called on the network thread: keep it cheap)."""
+        self._check_open()
+
+        def on_query(query) -> None:
+            try:
+                query.reply(key, answer())
+            except Exception as exc:  # a failing answer must not take down zenoh's thread
+                query.reply_err(f"{type(exc).__name__}: {exc}")
+
+        self._entities.append(self.session.declare_queryable(key, on_query))
+
+    def query(self, selector: str, timeout: float = 2.0) -> list[tuple[str, bytes]]:
+        """Ask every queryable matching ``selector``; (key, payload) of each successful reply."""
+        self._check_open()
+        out = []
+        for reply in self.session.get(selector, timeout=timeout):
+            if reply.ok is not None:
+                out.append((str(reply.ok.key_expr), reply.ok.payload.to_bytes()))
+        return out
+
+    def declare_token(self, key: str) -> None:
+        """A liveliness token on ``key``: subscribers see it vanish within ms when this process dies."""
+        self._check_open()
+        self._entities.append(self.session.liveliness().declare_token(key))
+
+    def alive(self, key_expr: str, timeout: float = 2.0) -> list[str]:
+        """Keys of the liveliness tokens currently matching ``key_expr``."""
+        self._check_open()
+        return [str(r.ok.key_expr) for r in self.session.liveliness().get(key_expr, timeout=timeout)
+                if r.ok is not None]
+
+    def _close(self) -> None:
+        atexit.unregister(self.shutdown)
+        try:
+            self.session.close()
+        except Exception:  # already closed by zenoh at interpreter exit
+            pass
+        self._publishers.clear()
+        self._entities.clear()

@@ -75,12 +75,13 @@ function drawSpectrum(canvas, b){
   const g = canvas.getContext("2d"); g.scale(dpr, dpr); g.clearRect(0,0,w,h);
   const f = (b.spectrum||{}).freq_hz || [], a = (b.spectrum||{}).amplitude || [];
   const pad = {l:44, r:8, t:8, b:22}, fmax = f.length ? f[f.length-1] : 1;
-  let amax = 0; for (const v of a) if (v > amax) amax = v; amax = amax || 1;
+  let amax = 0; for (const v of a) if (v > amax) amax = v; amax = 1.1 * amax || 1;
   const X = x => pad.l + (w-pad.l-pad.r)*x/fmax, Y = y => h-pad.b - (h-pad.t-pad.b)*y/amax;
   g.strokeStyle="#999"; g.lineWidth=1; g.strokeRect(pad.l, pad.t, w-pad.l-pad.r, h-pad.t-pad.b);
   g.fillStyle="#555"; g.font="11px sans-serif";
-  for (let i=0;i<=4;i++){ const fx=fmax*i/4; g.fillText(fx.toFixed(0), X(fx)-10, h-6); }
-  g.fillText("Hz", w-pad.r-14, h-6); g.fillText(amax.toPrecision(2), 2, pad.t+10);
+  g.textAlign = "center";
+  for (let i=0;i<=4;i++){ const fx=fmax*i/4; g.fillText(fx.toFixed(0) + (i == 4 ? " Hz" : ""), Math.min(X(fx), w-22), h-6); }
+  g.textAlign = "left"; g.fillText(amax.toPrecision(2), 2, pad.t+10);
   const fr = b.frequencies || {};
   for (const [k, col] of Object.entries(COLOURS)){
     const f0 = fr[k]; if (!f0) continue;
@@ -122,7 +123,10 @@ function render(s){
   for (const [k,v] of Object.entries(s.status || {})){ const tr = st.insertRow(); cell(tr, k); cell(tr, typeof v === "object" ? JSON.stringify(v) : String(v)); }
 }
 async function refresh(){
-  try { const r = await fetch("api/snapshot", {cache:"no-store"}); render(await r.json()); text(document.getElementById("err"), ""); document.body.dataset.loaded = "1"; }
+  // A timeout, so a daemon that vanished mid-connection shows as gone instead of a request hanging forever.
+  try { const r = await fetch("api/snapshot", {cache:"no-store", signal: AbortSignal.timeout(__TIMEOUT_MS__)});
+        if (!r.ok) throw new Error(r.status);
+        render(await r.json()); text(document.getElementById("err"), ""); document.body.dataset.loaded = "1"; }
   catch (e) { text(document.getElementById("err"), "daemon not answering"); }
 }
 refresh(); setInterval(refresh, __REFRESH_MS__);
@@ -148,7 +152,8 @@ class LivePage:
         self.host = host
         self._port = port
         self.page = (PAGE.replace("__COLOURS__", json.dumps(MARKER_COLOURS))
-                     .replace("__REFRESH_MS__", str(int(refresh_s * 1000))).encode())
+                     .replace("__REFRESH_MS__", str(int(refresh_s * 1000)))
+                     .replace("__TIMEOUT_MS__", str(int(max(1.0, 2 * refresh_s) * 1000))).encode())
         self._server: ThreadingHTTPServer | None = None
         self._thread: threading.Thread | None = None
 

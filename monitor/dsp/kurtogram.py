@@ -1,0 +1,146 @@
+"""Demodulation band by spectral kurtosis: a frequency-domain fast kurtogram.
+
+Antoni's fast kurtogram (J. Antoni, "Fast computation of the kurtogram for the detection of transient
+faults", MSSP 21 (2007) 108) estimates the spectral kurtosis of the complex envelope in a 1/3-binary tree
+of bands: level k splits [0, fs/2] into 2^k bands of width fs/2^(k+1), and the intermediate levels
+k + 0.6 into 3·2^(k−1) bands of width fs/(3·2^k). The band with the largest kurtosis is where the
+impulsive (fault) signal dominates the noise; demodulating there gives the clearest envelope spectrum.
+
+Here each band's complex envelope is taken from the record's single FFT (the band's bins, inverse
+transformed at the band's own rate — a brick-wall filter and decimation in one step), all bands of a level
+in one batched inverse FFT. This replaces Antoni's quasi-analytic FIR filter tree with ideal filters on the
+same tree: equivalent bands, O(N log N) per level, and no filter transients. Spectral kurtosis of the
+complex envelope c (Antoni 2006, MSSP 20 282, Eq. 9 for a complex signal):
+
+    SK = <|c|⁴> / <|c|²>² − 2          (0 for stationary Gaussian noise)
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import fft as sfft
+
+from simulator.errors import InputError
+
+
+@dataclass(frozen=True)
+class Kurtogram:
+    """Spectral kurtosis over the 1/3-binary tree of bands.
+
+    Attributes
+    ----------
+    levels : tuple of float
+        Tree levels computed (0, 1, 1.6, 2, 2.6, ...); level ``k`` has bandwidth fs/2^(k+1).
+    sk : tuple of ndarray
+        ``sk[i][j]`` is the spectral kurtosis of band j of level ``levels[i]`` (NaN where excluded).
+    bandwidths_hz : tuple of float
+        Bandwidth of each level in Hz.
+    level, band_index : float, int
+        The chosen (largest-SK) band.
+    band_hz : (float, float)
+        Its edges in Hz.
+    max_sk : float
+        Its spectral kurtosis.
+    """
+
+    levels: tuple[float, ...]
+    sk: tuple[np.ndarray, ...]
+    bandwidths_hz: tuple[float, ...]
+    level: float
+    band_index: int
+    band_hz: tuple[float, float]
+    max_sk: float
+
+    @property
+    def center_hz(self) -> float:
+        return 0.5 * (self.band_hz[0] + self.band_hz[1])
+
+
+def tree_levels(max_level: int) -> list[tuple[float, int]]:
+    """(level, number of bands) of the fast kurtogram's 1/3-binary tree up to ``max_level``."""
+    out = [(0.0, 1)]
+    for k in range(1, max_level + 1):
+        out.append((float(k), 2**k))
+        if k < max_level:
+            out.append((k + 0.6, 3 * 2 ** (k - 1)))  # 3·2^(k−1) bands of width fs/(3·2^k)
+    return out
+
+
+def kurtogram_from_rfft(
+    spectrum: np.ndarray, n: int, fs: float, *, max_level: int = 7, min_bandwidth_hz: float = 0.0,
+    min_low_hz: float = 0.0,
+) -> Kurtogram:
+    """Fast kurtogram from the rfft of the record (see `fast_kurtogram`); ``spectrum`` is not modified."""
+    if not (isinstance(max_level, (int, np.integer)) and 0 <= max_level <= 12):
+        raise InputError(f"max_level must be an integer in 0..12, got {max_level!r}")
+    half = (n - 1) // 2 + 1  # bins 0 .. below Nyquist
+    levels, sks, widths = [], [], []
+    best = (-math.inf, 0.0, 0, (0.0, 0.0))
+    df = fs / n
+    spec32 = np.asarray(spectrum, dtype=np.complex64)
+    for level, nb in tree_levels(int(max_level)):
+        width_hz = 0.5 * fs / nb
+        m = half // nb
+        # Fewer than 16 samples per band makes the kurtosis estimate meaningless (its standard deviation
+        # for Gaussian noise is ~2/sqrt(m)); the band must also be wide enough to carry the fault sidebands.
+        if m < 16 or width_hz < min_bandwidth_hz:
+            continue
+        # complex64 halves the cost; the kurtosis needs ~3 significant digits. The inverse FFT runs at a
+        # fast length ≥ m (zero padding only interpolates the envelope, it leaves the band unchanged).
+        bands = spec32[: nb * m].reshape(nb, m)
+        c = sfft.ifft(bands, n=sfft.next_fast_len(m), axis=1)
+        p = c.real * c.real + c.imag * c.imag
+        mean_p = p.mean(axis=1, dtype=np.float64)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            sk = np.einsum("ij,ij->i", p, p, dtype=np.float64) / p.shape[1] / (mean_p * mean_p) - 2.0
+        lows = np.arange(nb) * m * df
+        sk = np.where((lows >= min_low_hz) & np.isfinite(sk), sk, np.nan)
+        levels.append(level)
+        sks.append(sk)
+        widths.append(width_hz)
+        if np.any(np.isfinite(sk)):
+            j = int(np.nanargmax(sk))
+            if sk[j] > best[0]:
+                best = (float(sk[j]), level, j, (j * m * df, (j + 1) * m * df))
+    if not levels or not math.isfinite(best[0]):
+        raise InputError(
+            f"no kurtogram band of at least {min_bandwidth_hz:g} Hz fits a {n}-sample record at {fs:g} Hz"
+        )
+    return Kurtogram(tuple(levels), tuple(sks), tuple(widths), best[1], best[2], best[3], best[0])
+
+
+def fast_kurtogram(
+    x: np.ndarray, fs: float, *, max_level: int = 7, min_bandwidth_hz: float = 0.0, min_low_hz: float = 0.0
+) -> Kurtogram:
+    """Spectral kurtosis of ``x`` over the fast kurtogram's band tree; the best band for demodulation.
+
+    Parameters
+    ----------
+    x : ndarray, shape (n,)
+        Real samples, any units (not modified). Pre-whiten first (`cepstral_prewhiten`) so discrete
+        components do not dominate (Randall & Antoni 2011, §3.3).
+    fs : float
+        Sample rate in Hz.
+    max_level : int
+        Deepest level; bandwidth fs/2^(max_level+1).
+    min_bandwidth_hz : float
+        Skip levels narrower than this (a band must hold the fault line's sidebands: ≳ 3× the highest
+        defect frequency of interest).
+    min_low_hz : float
+        Skip bands whose lower edge is below this.
+
+    Returns
+    -------
+    Kurtogram
+    """
+    x = np.asarray(x, dtype=float)
+    if x.ndim != 1 or x.size < 32:
+        raise InputError(f"expected a 1-D signal of at least 32 samples, got shape {x.shape}")
+    if not (np.isfinite(fs) and fs > 0):
+        raise InputError(f"sample rate must be positive and finite, got {fs!r}")
+    return kurtogram_from_rfft(
+        sfft.rfft(x - x.mean()), x.size, fs, max_level=max_level, min_bandwidth_hz=min_bandwidth_hz,
+        min_low_hz=min_low_hz,
+    )

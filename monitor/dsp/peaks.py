@@ -1,0 +1,230 @@
+"""Peak matching in a (squared envelope) spectrum against expected defect frequencies.
+
+A defect family is a fundamental f0 and its harmonics, and for modulated faults sidebands at ±fm around
+each harmonic: BPFI ± fr (the inner-race spall turns through the load zone once per revolution), 2·BSF ±
+FTF (the spalled ball is carried round by the cage) (Randall & Antoni, MSSP 25 (2011) 485, §2 and
+Fig. 5). Rolling elements slip, so the real fault rate differs from the kinematic one by a random 1–2 %
+(ibid. §2.2): the fundamental is searched within ``±tolerance·f0`` and the harmonics are anchored on the
+fundamental found (a slip scales all harmonics alike), which stops, e.g., 3·BPFO wandering onto 2·BPFI.
+
+Each line is judged against a robust local noise floor, the median amplitude over a window around it that
+excludes the search region itself; ``snr`` is the amplitude ratio line / floor. For envelope noise the
+amplitude is Rayleigh-distributed, so a noise bin exceeds 3× its median with probability
+exp(−(1.177·3)²/2) ≈ 2·10⁻³ and 4× with ≈ 1.5·10⁻⁵.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from simulator.errors import InputError
+
+
+@dataclass(frozen=True)
+class Line:
+    """A matched spectral line.
+
+    Attributes
+    ----------
+    name : str
+        e.g. ``bpfi*2`` (2nd harmonic) or ``bpfi*1-fr`` (lower shaft sideband of the fundamental).
+    expected_hz : float
+        Where it should be (kinematics, or anchored on the fundamental found for harmonics/sidebands).
+    found_hz : float
+        Where the largest bin of the search region is.
+    amplitude : float
+        Spectrum amplitude there (units of the spectrum).
+    floor : float
+        Robust local noise floor (median amplitude around it).
+    snr : float
+        ``amplitude / floor`` (linear amplitude ratio).
+    """
+
+    name: str
+    expected_hz: float
+    found_hz: float
+    amplitude: float
+    floor: float
+    snr: float
+
+    @property
+    def snr_db(self) -> float:
+        return 20.0 * math.log10(max(self.snr, 1e-12))
+
+
+@dataclass(frozen=True)
+class FamilyMatch:
+    """A defect family matched in a spectrum: its harmonics and their sidebands."""
+
+    name: str
+    expected_hz: float
+    harmonics: tuple[Line, ...]
+    sidebands: tuple[Line, ...]
+
+    @property
+    def slip(self) -> float:
+        """Relative deviation of the fundamental found from the expected one."""
+        return self.harmonics[0].found_hz / self.expected_hz - 1.0
+
+    @property
+    def lines(self) -> tuple[Line, ...]:
+        return self.harmonics + self.sidebands
+
+
+def floor_curve(amplitude: np.ndarray, block_bins: int) -> np.ndarray:
+    """Robust noise floor of a whole spectrum: medians of consecutive blocks of ``block_bins`` bins,
+    linearly interpolated between block centres (shape like ``amplitude``).
+
+    One vectorised median instead of one per line: the median of a block is untouched by lines that
+    fill less than half of it (a line with Hann leakage and ×2 padding spans ~6 bins; blocks are ≥ 32).
+    """
+    a = np.asarray(amplitude, dtype=float)
+    b = max(4, int(block_bins))
+    nb = a.size // b
+    if nb < 2:
+        return np.full(a.size, float(np.median(a)))
+    med = np.median(a[: nb * b].reshape(nb, b), axis=1)
+    centres = (np.arange(nb) + 0.5) * b - 0.5
+    return np.interp(np.arange(a.size, dtype=float), centres, med)
+
+
+def local_floor(freqs_hz: np.ndarray, amplitude: np.ndarray, f_hz: float, half_width_hz: float,
+                guard_hz: float) -> float:
+    """Median of ``amplitude`` over ``|f − f_hz| ≤ half_width_hz`` excluding ``|f − f_hz| < guard_hz``.
+
+    Assumes a uniform grid starting at 0 Hz (as `EnvelopeSpectrum` has). Returns NaN if nothing is left.
+    """
+    step = freqs_hz[1] - freqs_hz[0]
+    lo = max(1, int(math.floor((f_hz - half_width_hz) / step)))
+    hi = min(amplitude.size, int(math.ceil((f_hz + half_width_hz) / step)) + 1)
+    glo = max(lo, int(math.ceil((f_hz - guard_hz) / step)))
+    ghi = min(hi, int(math.floor((f_hz + guard_hz) / step)) + 1)
+    ring = np.concatenate([amplitude[lo:glo], amplitude[ghi:hi]])
+    if ring.size < 4:
+        return float("nan")
+    return float(np.median(ring))
+
+
+def peak_near(freqs_hz: np.ndarray, amplitude: np.ndarray, f_hz: float, tol_hz: float) -> tuple[float, float]:
+    """(frequency, amplitude) of the largest bin within ``f_hz ± tol_hz`` (uniform grid from 0 Hz)."""
+    step = freqs_hz[1] - freqs_hz[0]
+    lo = max(1, int(math.floor((f_hz - tol_hz) / step)))
+    hi = min(amplitude.size, int(math.ceil((f_hz + tol_hz) / step)) + 1)
+    if hi <= lo:
+        return float("nan"), float("nan")
+    i = lo + int(np.argmax(amplitude[lo:hi]))
+    return float(freqs_hz[i]), float(amplitude[i])
+
+
+def match_family(
+    freqs_hz: np.ndarray, amplitude: np.ndarray, name: str, f0_hz: float, *, harmonics: int = 3,
+    tolerance: float = 0.03, sideband_hz: float | None = None, sideband_name: str = "fr",
+    resolution_hz: float | None = None, floor: np.ndarray | None = None,
+) -> FamilyMatch:
+    """Match the family ``name`` (fundamental ``f0_hz``) in a spectrum.
+
+    Parameters
+    ----------
+    freqs_hz, amplitude : ndarray, shape (k,)
+        A one-sided spectrum on a uniform grid from 0 Hz (e.g. `EnvelopeSpectrum`).
+    f0_hz : float
+        Kinematic fundamental in Hz.
+    harmonics : int
+        Number of harmonics (1 = the fundamental only).
+    tolerance : float
+        Relative slip tolerance of the fundamental (0.03 = ±3 %).
+    sideband_hz : float, optional
+        Modulation frequency of the ±1 sidebands around each harmonic (fr for BPFI, FTF for 2·BSF).
+    resolution_hz : float, optional
+        True frequency resolution of the spectrum (fs/n of the record); default the grid step. Harmonics
+        and sidebands are searched within ±1.5 resolution bins of their anchored position.
+    floor : ndarray, shape (k,), optional
+        A precomputed noise floor (`floor_curve`); default a local median around each line.
+
+    Returns
+    -------
+    FamilyMatch
+        Lines beyond the spectrum's range are omitted (a family always has its fundamental, or raises).
+    """
+    if not (np.isfinite(f0_hz) and f0_hz > 0):
+        raise InputError(f"expected frequency must be positive, got {f0_hz!r}")
+    step = float(freqs_hz[1] - freqs_hz[0])
+    res = step if resolution_hz is None else float(resolution_hz)
+    f_top = float(freqs_hz[-1])
+    # Floor window: wide enough to hold many noise bins (≥ 40 resolution bins), narrow enough to follow
+    # the spectrum's slope (a fifth of the fundamental); guard excludes the search region itself.
+    half_width = max(40.0 * res, 0.2 * f0_hz)
+
+    def line(label: str, expected: float, search_hz: float) -> Line | None:
+        if expected + search_hz + half_width > f_top or expected - search_hz <= 0:
+            return None
+        found, amp = peak_near(freqs_hz, amplitude, expected, search_hz)
+        if floor is None:
+            fl = local_floor(freqs_hz, amplitude, expected, half_width, search_hz + 2.0 * res)
+        else:
+            fl = float(floor[min(floor.size - 1, int(round(found / step)))])
+        snr = amp / fl if fl > 0 else (math.inf if amp > 0 else 0.0)
+        return Line(label, float(expected), found, amp, fl, float(snr))
+
+    fund = line(f"{name}*1", f0_hz, max(tolerance * f0_hz, 1.5 * res))
+    if fund is None:
+        raise InputError(f"{name} at {f0_hz:.4g} Hz lies outside the spectrum (up to {f_top:.4g} Hz)")
+    found = [fund]
+    anchor = fund.found_hz
+    narrow = 1.5 * res
+    for h in range(2, harmonics + 1):
+        ln = line(f"{name}*{h}", h * anchor, narrow)
+        if ln is None:
+            break
+        found.append(ln)
+    sides: list[Line] = []
+    if sideband_hz is not None and sideband_hz > 0:
+        for ln in found:
+            h = ln.name.rsplit("*", 1)[1]
+            for sign, tag in ((-1, "-"), (1, "+")):
+                sb = line(f"{name}*{h}{tag}{sideband_name}", ln.found_hz + sign * sideband_hz, narrow)
+                if sb is not None:
+                    sides.append(sb)
+    return FamilyMatch(name, float(f0_hz), tuple(found), tuple(sides))
+
+
+def refine_frequency(
+    freqs_hz: np.ndarray, amplitude: np.ndarray, f0_hz: float, *, tolerance: float = 0.02, harmonics: int = 8,
+    min_snr: float = 4.0, floor: np.ndarray | None = None,
+) -> tuple[float, float]:
+    """Refine a fundamental (e.g. the shaft speed) from a comb of its harmonics in a spectrum.
+
+    Scans scale factors s in ``[1 − tolerance, 1 + tolerance]`` on a grid fine enough for the highest
+    harmonic (half a bin) and keeps the s that maximises Σ_h log(amplitude near h·s·f0 / local floor).
+    Returns ``(refined_hz, mean_snr)``; if the best comb's mean SNR is below ``min_snr`` (no clear comb),
+    returns ``(f0_hz, mean_snr)`` unchanged — the given speed stands. ``floor`` as in `match_family`.
+    """
+    step = float(freqs_hz[1] - freqs_hz[0])
+    hmax = int(min(harmonics, (freqs_hz[-1] * 0.9) // (f0_hz * (1 + tolerance))))
+    if hmax < 1:
+        raise InputError(f"no harmonic of {f0_hz:.4g} Hz lies inside the spectrum")
+    h = np.arange(1, hmax + 1, dtype=float)
+    n_grid = int(2 * math.ceil(tolerance * f0_hz * hmax / (0.5 * step))) + 1
+    scales = np.linspace(1.0 - tolerance, 1.0 + tolerance, n_grid)
+    # A running max over ±1 bin makes the comb insensitive to where between bins a line falls.
+    amp3 = np.maximum(np.maximum(amplitude, np.roll(amplitude, 1)), np.roll(amplitude, -1))
+    if floor is None:
+        floors = np.array([
+            local_floor(freqs_hz, amplitude, k * f0_hz, max(20 * step, 0.3 * f0_hz), tolerance * k * f0_hz + 2 * step)
+            for k in h
+        ])
+    else:
+        floors = floor[np.clip(np.rint(h * f0_hz / step).astype(int), 0, floor.size - 1)]
+    floors = np.where(np.isfinite(floors) & (floors > 0), floors, np.nan)
+    pos = np.rint(np.outer(scales, h) * f0_hz / step).astype(int)
+    pos = np.clip(pos, 0, amplitude.size - 1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ratio = amp3[pos] / floors[None, :]
+        score = np.nansum(np.log(np.maximum(ratio, 1e-12)), axis=1)
+    best = int(np.argmax(score))
+    mean_snr = float(np.exp(score[best] / hmax))
+    if not mean_snr >= min_snr:
+        return float(f0_hz), mean_snr
+    return float(scales[best] * f0_hz), mean_snr

@@ -1,0 +1,113 @@
+"""Removal of discrete components before the envelope: cepstrum pre-whitening (CPW) and shaft-line editing.
+
+Shaft harmonics, gear mesh and other deterministic lines mask the weak, cyclostationary bearing signal.
+Randall & Antoni's tutorial (MSSP 25 (2011) 485, §3.3) recommends separating them first; cepstrum
+pre-whitening (Sawalhi & Randall 2011; Borghesani, Pennacchi, Randall, Sawalhi & Ricci, MSSP 36 (2013)
+370) does it in one step by setting the real cepstrum to zero everywhere but quefrency 0, i.e.
+
+    x_w = IFFT( X / |X| )
+
+Every discrete line and the resonance colouring are levelled to the same magnitude; what survives is the
+phase structure, and repetitive impulses (a bearing fault) keep their alignment, so their envelope stands
+out. The result is scaled to the RMS of the (mean-free) input so amplitudes keep the input's units and
+order of magnitude (a convention, not a physical amplitude: the spectrum shape is gone by design).
+"""
+from __future__ import annotations
+
+import numpy as np
+from scipy import fft as sfft
+
+from simulator.errors import InputError
+
+
+def cepstral_prewhiten_rfft(spectrum: np.ndarray, n: int) -> np.ndarray:
+    """CPW of an rfft: ``X/|X|`` scaled to the input's RMS; DC set to 0. Returns a new array.
+
+    Parameters
+    ----------
+    spectrum : ndarray, shape (n//2 + 1,), complex
+        ``scipy.fft.rfft(x)`` of an n-sample real record (not modified).
+    n : int
+        Record length in samples.
+    """
+    mag = np.abs(spectrum)
+    # Zero bins (exact zeros, e.g. a band-limited synthetic signal) stay zero instead of dividing by 0.
+    tiny = np.finfo(float).tiny
+    out = np.where(mag > tiny, spectrum / np.maximum(mag, tiny), 0.0)
+    out[0] = 0.0
+    # Parseval: RMS² = (|X0|² + 2Σ|Xk|² (+|X_{n/2}|²)) / n²; match the input's mean-free RMS.
+    power_in = 2.0 * np.sum(mag[1:] ** 2) - (mag[-1] ** 2 if n % 2 == 0 else 0.0)
+    power_out = 2.0 * np.count_nonzero(mag[1:] > tiny) - (1.0 if n % 2 == 0 and mag[-1] > tiny else 0.0)
+    if power_out > 0:
+        out *= np.sqrt(power_in / power_out)
+    return out
+
+
+def cepstral_prewhiten(x: np.ndarray) -> np.ndarray:
+    """Cepstrum pre-whitened copy of ``x`` (shape (n,), same units and mean-free RMS as x).
+
+    Source: Borghesani et al., MSSP 36 (2013) 370, Eq. 3; Randall & Antoni (2011) §3.3.
+    """
+    x = np.asarray(x, dtype=float)
+    if x.ndim != 1 or x.size < 4:
+        raise InputError(f"expected a 1-D signal of at least 4 samples, got shape {x.shape}")
+    return sfft.irfft(cepstral_prewhiten_rfft(sfft.rfft(x), x.size), x.size)
+
+
+def remove_shaft_harmonics_rfft(
+    spectrum: np.ndarray, n: int, fs: float, shaft_hz: float, *, max_order: int | None = None,
+    half_width_bins: int = 2, floor_bins: int = 24, threshold: float = 3.0, floor: np.ndarray | None = None,
+) -> np.ndarray:
+    """Edit the shaft-harmonic lines out of an rfft: the frequency-domain form of TSA subtraction.
+
+    The shaft-synchronous part of a vibration signal (unbalance, misalignment, gear mesh on that shaft) is
+    deterministic and sits exactly at the shaft harmonics h·fr; subtracting the time-synchronous average
+    removes it (Randall & Antoni 2011, §3.3, "discrete frequency noise removal"), as does liftering the
+    shaft rahmonics from the cepstrum (cepstral editing, Randall & Sawalhi, MSSP 25 (2011) 3071). Here, at
+    each harmonic, the bins within ``half_width_bins`` that stand more than ``threshold`` times above the
+    local median magnitude (over ``floor_bins`` bins either side) are brought down to that median, phase
+    kept. Bearing lines (non-integer orders, random slip) are untouched; the resonance shape is kept, so
+    the band SNR of the fault signal is too (unlike full pre-whitening, `cepstral_prewhiten_rfft`).
+
+    Parameters
+    ----------
+    spectrum : ndarray, shape (n//2 + 1,), complex
+        rfft of the record (not modified).
+    n, fs : int, float
+        Record length (samples) and sample rate (Hz).
+    shaft_hz : float
+        Shaft frequency in Hz (refined from the spectrum: high harmonics need it to ~1e-4).
+    max_order : int, optional
+        Highest harmonic edited (default: all below Nyquist).
+    floor : ndarray, shape (n//2 + 1,), optional
+        Precomputed noise floor of ``|spectrum|`` (e.g. `monitor.dsp.peaks.floor_curve`); default the
+        median of the ``floor_bins`` either side of each harmonic.
+    """
+    if not (np.isfinite(shaft_hz) and shaft_hz > 0):
+        raise InputError(f"shaft speed must be positive, got {shaft_hz!r} Hz")
+    out = spectrum.copy()
+    mag = np.abs(spectrum)
+    df = fs / n
+    top = (n - 1) // 2
+    orders = int((0.5 * fs - (half_width_bins + 1) * df) // shaft_hz)
+    if max_order is not None:
+        orders = min(orders, int(max_order))
+    if orders < 1:
+        return out
+    centres = np.rint(np.arange(1, orders + 1) * shaft_hz / df).astype(int)
+    offsets = np.arange(-half_width_bins, half_width_bins + 1)
+    idx = centres[:, None] + offsets[None, :]
+    if floor is None:
+        ring = np.concatenate([np.arange(-floor_bins, -half_width_bins), np.arange(half_width_bins + 1, floor_bins + 1)])
+        ridx = np.clip(centres[:, None] + ring[None, :], 1, top)
+        level = np.median(mag[ridx], axis=1)
+    else:
+        level = np.asarray(floor)[np.clip(centres, 0, top)]
+    valid = (idx >= 1) & (idx <= top)
+    idx = np.clip(idx, 1, top)
+    m = mag[idx]
+    edit = valid & (m > threshold * level[:, None])
+    with np.errstate(invalid="ignore", divide="ignore"):
+        scale = np.where(edit, level[:, None] / np.maximum(m, np.finfo(float).tiny), 1.0)
+    out[idx[edit]] = spectrum[idx[edit]] * scale[edit]
+    return out

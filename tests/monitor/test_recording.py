@@ -1,0 +1,174 @@
+"""MCAP recording: self-describing segments, rotation, retention, salvage after SIGKILL, the readers."""
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from pydantic import BaseModel
+
+from monitor import wire
+from monitor.recording import (
+    RAW_MESSAGE_ENCODING,
+    Recorder,
+    RecordingReader,
+    load_signal,
+    salvage_directory,
+)
+
+KEY = "plant/site1/pump3/de/accel/x"
+FS = 25_600.0
+N = 1024
+T0 = 1_700_000_000_000_000_000
+META = {"bearings": [{"id": "de", "machine": "pump3", "geometry": "6205", "axes": ["x"]}]}
+
+
+def block(seq: int) -> bytes:
+    x = np.random.default_rng(seq).normal(size=N)
+    return wire.encode_array(x, FS, T0 + round(seq * N * 1e9 / FS), seq)
+
+
+class Alert(BaseModel):
+    bearing: str
+    state: str
+
+
+def test_recording_is_standard_mcap_with_schemas_metadata_and_the_wire_bytes(tmp_path):
+    from mcap.reader import make_reader
+
+    with Recorder(tmp_path, metadata=META) as rec:
+        for s in range(5):
+            rec.write_raw(KEY, block(s))
+        rec.write_json("plant/site1/pump3/de/alert", Alert(bearing="de", state="alarm"), log_time_ns=T0)
+    (path,) = tmp_path.glob("*.mcap")
+    with open(path, "rb") as f:  # the stock seeking reader: the file is finished (summary + footer)
+        reader = make_reader(f)
+        summary = reader.get_summary()
+        topics = {c.topic: c for c in summary.channels.values()}
+        assert topics[KEY].message_encoding == RAW_MESSAGE_ENCODING
+        assert summary.schemas[topics[KEY].schema_id].name == "bearing_monitor.RawBlock"
+        alert_schema = summary.schemas[topics["plant/site1/pump3/de/alert"].schema_id]
+        assert alert_schema.encoding == "jsonschema" and b'"state"' in alert_schema.data
+        msgs = list(reader.iter_messages(topics=[KEY]))
+        assert [m.data for _, _, m in msgs] == [block(s) for s in range(5)]
+        assert [m.log_time for _, _, m in msgs] == [wire.decode_header(block(s)).t0_ns for s in range(5)]
+    r = RecordingReader(path)
+    assert r.metadata()["bearings"] == META["bearings"]
+    got = list(r.iter_messages(kinds=["json"]))
+    assert json.loads(got[0].data) == {"bearing": "de", "state": "alarm"}
+
+
+def test_rejects_a_malformed_block(tmp_path):
+    with Recorder(tmp_path) as rec:
+        with pytest.raises(wire.WireError):
+            rec.write_raw(KEY, block(0)[:-1])
+
+
+def test_segments_rotate_by_size_and_retention_keeps_the_total_bounded(tmp_path):
+    # 2 KiB blocks, zstd on gaussian int16 ~1.4x: a 20 KiB segment holds ~a dozen; flush every write so the
+    # file size (what rotation checks) tracks what was written.
+    with Recorder(tmp_path, segment_max_bytes=20_000, retention_max_bytes=60_000, chunk_size=4096) as rec:
+        for s in range(120):
+            rec.write_raw(KEY, block(s))
+            rec.flush()
+    files = sorted(tmp_path.glob("*.mcap"))
+    assert rec.stats.segments >= 8 and rec.stats.deleted_segments >= 1
+    assert sum(p.stat().st_size for p in files) <= 60_000
+    seqs = [wire.decode_header(m.data).seq for m in RecordingReader(tmp_path).iter_messages()]
+    assert seqs == list(range(seqs[0], 120))  # the newest blocks survive, contiguous, in order
+    for p in files:  # every segment is self-describing
+        assert RecordingReader(p).metadata()["format_version"] == 1
+
+
+def test_segments_rotate_by_age(tmp_path):
+    with Recorder(tmp_path, segment_max_age_s=0.2) as rec:
+        rec.write_raw(KEY, block(0))
+        time.sleep(0.45)  # the flusher thread rotates within a quarter of the flush interval after 0.2 s
+        rec.write_raw(KEY, block(1))
+    assert len(list(tmp_path.glob("*.mcap"))) == 2
+
+
+RECORDER_SCRIPT = r"""
+import sys, time, numpy as np
+sys.path.insert(0, sys.argv[2])
+from monitor import wire
+from monitor.recording import Recorder
+rec = Recorder(sys.argv[1], metadata={"who": "killed"}, flush_interval_s=1.0)
+fs, n, t0 = 25600.0, 1024, 1_700_000_000_000_000_000
+start = time.monotonic()
+seq = 0
+while True:
+    due = start + seq * n / fs          # paced in real time, like a live stream
+    time.sleep(max(0.0, due - time.monotonic()))
+    x = np.random.default_rng(seq).normal(size=n)
+    rec.write_raw("plant/site1/pump3/de/accel/x", wire.encode_array(x, fs, t0 + round(seq * n * 1e9 / fs), seq))
+    print(seq, flush=True)
+    seq += 1
+"""
+
+
+def test_sigkill_mid_recording_is_salvaged_losing_at_most_one_flush_interval(tmp_path):
+    repo = str(Path(__file__).resolve().parents[2])
+    proc = subprocess.Popen([sys.executable, "-c", RECORDER_SCRIPT, str(tmp_path), repo],
+                            stdout=subprocess.PIPE, text=True)
+    written = -1
+    start = time.monotonic()
+    while time.monotonic() - start < 3.3:  # ~3 s of recording, killed between flushes
+        line = proc.stdout.readline()
+        written = int(line)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    parts = list(tmp_path.glob("*.mcap.part"))
+    assert len(parts) == 1
+    results = salvage_directory(tmp_path)
+    assert not list(tmp_path.glob("*.part"))
+    seqs = [wire.decode_header(m.data).seq for m in RecordingReader(results[0].output).iter_messages()]
+    assert seqs == list(range(len(seqs)))  # nothing before the cut is lost or reordered
+    lost_s = (written + 1 - len(seqs)) * 1024 / 25600
+    # the flush interval is 1 s; one block (40 ms) may have been written after the parent read its line
+    print(f"lost {lost_s:.3f} s of {(written + 1) * 1024 / 25600:.2f} s, salvage stopped at: {results[0].error}")
+    assert 0 <= lost_s <= 1.0 + 1024 / 25600
+    assert RecordingReader(results[0].output).metadata()["who"] == "killed"
+
+
+def test_recorder_salvages_on_start(tmp_path):
+    rec = Recorder(tmp_path)
+    for s in range(3):
+        rec.write_raw(KEY, block(s))
+    rec.flush()
+    rec._segment.file.close()  # simulate a crash: never finished, .part left behind
+    rec._closed = True
+    rec2 = Recorder(tmp_path)
+    rec2.close()
+    assert len(rec2.stats.salvaged) == 1
+    salvaged = Path(rec2.stats.salvaged[0])
+    assert [m.data for m in RecordingReader(salvaged).iter_messages()] == [block(s) for s in range(3)]
+
+
+def test_reader_reads_an_unfinished_file(tmp_path):
+    rec = Recorder(tmp_path)
+    for s in range(4):
+        rec.write_raw(KEY, block(s))
+    rec.flush()
+    got = [m.data for m in RecordingReader(rec.current_path).iter_messages()]
+    rec.close()
+    assert got == [block(s) for s in range(4)]
+
+
+def test_load_signal_concatenates_a_channel(tmp_path):
+    with Recorder(tmp_path, metadata=META) as rec:
+        for s in range(4):
+            rec.write_raw(KEY, block(s))
+    b, info = load_signal(tmp_path, channel="pump3.de.accel_x")
+    expect = np.concatenate([wire.decode(block(s)).samples for s in range(4)])
+    np.testing.assert_array_equal(b.samples, expect)
+    assert (b.fs, b.t0_ns, b.channel) == (FS, T0, "pump3.de.accel_x")
+    assert info["metadata"]["bearings"][0]["geometry"] == "6205" and info["blocks"] == 4
+    with pytest.raises(Exception, match="no channel"):
+        load_signal(tmp_path, channel="nope")

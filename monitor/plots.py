@@ -1,0 +1,239 @@
+"""Every figure of the project, with one look: matplotlib (Agg), PNG for files and inline reports.
+
+One module so that the report, the rig's dynamics plots and the response surfaces share colours, fonts
+and conventions: each defect family always has the same colour (`FAMILY_COLOURS`), frequencies in Hz on
+the x axis, amplitudes labelled with their units. matplotlib is imported on first use only.
+"""
+from __future__ import annotations
+
+import base64
+import io
+from typing import Any, Iterable, Sequence
+
+import numpy as np
+
+FAMILY_COLOURS = {"bpfo": "#d62728", "bpfi": "#1f77b4", "two_bsf": "#2ca02c", "ftf": "#9467bd", "shaft": "#7f7f7f"}
+FAMILY_LABELS = {"bpfo": "BPFO", "bpfi": "BPFI", "two_bsf": "2×BSF", "ftf": "FTF", "shaft": "shaft"}
+FAULT_FAMILY = {"outer_race": "bpfo", "inner_race": "bpfi", "ball": "two_bsf", "cage": "ftf"}
+STATE_COLOURS = {"ok": "#2e7d32", "warning": "#ef8f00", "alarm": "#c62828", "unknown": "#616161"}
+_RC = {
+    "figure.dpi": 100, "savefig.dpi": 100, "font.size": 9, "axes.titlesize": 10, "axes.labelsize": 9,
+    "axes.grid": True, "grid.alpha": 0.3, "axes.spines.top": False, "axes.spines.right": False,
+    "legend.fontsize": 8, "legend.frameon": False, "lines.linewidth": 0.8,
+}
+
+
+def pyplot():
+    """matplotlib.pyplot on the Agg backend with the project's style applied."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    plt.rcParams.update(_RC)
+    return plt
+
+
+def figure(width_in: float = 9.0, height_in: float = 3.2, nrows: int = 1, ncols: int = 1, **kw):
+    plt = pyplot()
+    fig, ax = plt.subplots(nrows, ncols, figsize=(width_in, height_in), **kw)
+    return fig, ax
+
+
+def to_png(fig, path=None) -> bytes:
+    """Render a figure to PNG bytes (and write them to ``path`` if given); the figure is closed."""
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", bbox_inches=None)
+    pyplot().close(fig)
+    data = buf.getvalue()
+    if path is not None:
+        with open(path, "wb") as fh:
+            fh.write(data)
+    return data
+
+
+def png_data_uri(png: bytes) -> str:
+    return "data:image/png;base64," + base64.b64encode(png).decode()
+
+
+def axes_pixel_map(fig, ax) -> dict[str, Any]:
+    """How data x maps to image pixels in the PNG: the axes' x limits and its left/right edges in px.
+
+    Embedded next to a figure so that a browser test can check a marker sits at its frequency.
+    """
+    fig.canvas.draw()
+    bbox = ax.get_window_extent()
+    return {"xlim": [float(v) for v in ax.get_xlim()], "x0_px": float(bbox.x0), "x1_px": float(bbox.x1),
+            "width_px": float(fig.get_figwidth() * fig.dpi), "height_px": float(fig.get_figheight() * fig.dpi),
+            "y0_px": float(fig.get_figheight() * fig.dpi - bbox.y1), "y1_px": float(fig.get_figheight() * fig.dpi - bbox.y0)}
+
+
+def family_markers(freqs: dict[str, float], shaft_hz: float, f_max: float, harmonics: int = 5) -> list[dict]:
+    """Marker positions for the defect families: harmonics, and sidebands (BPFI ± fr, 2·BSF ± FTF)."""
+    out = []
+    for key in ("bpfo", "bpfi", "two_bsf", "ftf"):
+        f0 = freqs.get(key)
+        if not f0:
+            continue
+        for m in range(1, harmonics + 1):
+            if m * f0 > f_max:
+                break
+            out.append({"family": key, "name": f"{FAMILY_LABELS[key]}×{m}", "hz": m * f0, "kind": "harmonic"})
+            side = shaft_hz if key == "bpfi" else freqs.get("ftf") if key == "two_bsf" else None
+            if side:
+                for sgn in (-1, 1):
+                    out.append({"family": key, "name": f"{FAMILY_LABELS[key]}×{m}{'+' if sgn > 0 else '−'}",
+                                "hz": m * f0 + sgn * side, "kind": "sideband"})
+    return out
+
+
+def envelope_spectrum(freqs_hz, amplitude, *, frequencies: dict[str, float], shaft_hz: float,
+                      evidence: Sequence[dict] = (), title: str = "", units: str = "(m/s²)²",
+                      f_max: float | None = None):
+    """The squared envelope spectrum with every family's harmonics and sidebands marked and labelled,
+    and the matched lines of the verdict circled. Returns (fig, ax, markers)."""
+    f = np.asarray(freqs_hz)
+    a = np.asarray(amplitude)
+    f_max = f_max or float(f[-1])
+    sel = f <= f_max
+    fig, ax = figure(9.0, 3.6)
+    ax.plot(f[sel], a[sel], color="#1b1f24", lw=0.7, label="squared envelope spectrum")
+    markers = family_markers(frequencies, shaft_hz, f_max)
+    top = float(a[sel][1:].max()) if sel.sum() > 1 else 1.0
+    labelled = set()
+    for mk in markers:
+        colour = FAMILY_COLOURS[mk["family"]]
+        harmonic = mk["kind"] == "harmonic"
+        ax.axvline(mk["hz"], color=colour, lw=0.9 if harmonic else 0.5, ls="--" if harmonic else ":",
+                   alpha=0.9 if harmonic else 0.6,
+                   label=FAMILY_LABELS[mk["family"]] if harmonic and mk["family"] not in labelled else None)
+        if harmonic:
+            labelled.add(mk["family"])
+            ax.text(mk["hz"], top * 1.04, mk["name"], color=colour, fontsize=6.5, rotation=90, ha="center", va="bottom")
+    for ev in evidence:
+        y = float(np.interp(ev["found_hz"], f, a))
+        ax.plot([ev["found_hz"]], [y], "o", mfc="none", mec="#ff7f0e", mew=1.5, ms=8)
+    if evidence:
+        ax.plot([], [], "o", mfc="none", mec="#ff7f0e", mew=1.5, label="matched lines")
+    ax.set_xlim(0, f_max)
+    ax.set_ylim(0, top * 1.35)
+    ax.set_xlabel("frequency, Hz")
+    ax.set_ylabel(f"amplitude, {units}")
+    ax.set_title(title or "Squared envelope spectrum")
+    # The legend goes under the axes: inside it would hide the markers' labels.
+    fig.legend(*ax.get_legend_handles_labels(), loc="lower center", ncol=7)
+    fig.tight_layout(rect=(0, 0.08, 1, 1))
+    return fig, ax, markers
+
+
+def amplitude_spectrum(x: np.ndarray, fs: float, *, units: str = "m/s²", title: str = "", marks: dict[str, float] | None = None):
+    """One-sided amplitude spectrum (Hann, amplitude-calibrated), log scale."""
+    x = np.asarray(x, dtype=float)
+    w = np.hanning(x.size)
+    spec = np.abs(np.fft.rfft((x - x.mean()) * w)) * 2 / w.sum()
+    f = np.fft.rfftfreq(x.size, 1 / fs)
+    fig, ax = figure(9.0, 3.0)
+    ax.semilogy(f, np.maximum(spec, 1e-12), color="#1b1f24", lw=0.6)
+    for key, hz in (marks or {}).items():
+        ax.axvline(hz, color=FAMILY_COLOURS.get(key, "#7f7f7f"), ls="--", lw=0.8, label=FAMILY_LABELS.get(key, key))
+    if marks:
+        ax.legend(loc="upper right", ncol=4)
+    ax.set_xlim(0, fs / 2)
+    ax.set_xlabel("frequency, Hz")
+    ax.set_ylabel(f"amplitude, {units}")
+    ax.set_title(title or "Spectrum")
+    fig.tight_layout()
+    return fig, ax
+
+
+def waveform(x: np.ndarray, fs: float, *, seconds: float = 0.2, units: str = "m/s²", title: str = ""):
+    x = np.asarray(x, dtype=float)
+    n = min(x.size, max(2, int(seconds * fs)))
+    t = np.arange(n) / fs * 1e3
+    fig, ax = figure(9.0, 2.4)
+    ax.plot(t, x[:n], color="#1b1f24", lw=0.6)
+    ax.set_xlabel("time, ms")
+    ax.set_ylabel(units)
+    ax.set_title(title or f"Waveform, first {n / fs * 1e3:.0f} ms")
+    fig.tight_layout()
+    return fig, ax
+
+
+def spectrogram(x: np.ndarray, fs: float, *, title: str = "", band_hz: tuple[float, float] | None = None):
+    from scipy import signal
+
+    x = np.asarray(x, dtype=float)
+    nper = int(min(x.size // 8, 2 ** int(np.log2(max(64, fs / 50)))))
+    f, t, s = signal.spectrogram(x - x.mean(), fs=fs, nperseg=max(nper, 16), noverlap=max(nper, 16) // 2)
+    fig, ax = figure(9.0, 3.0)
+    mesh = ax.pcolormesh(t, f, 10 * np.log10(np.maximum(s, 1e-20)), shading="auto", cmap="viridis")
+    fig.colorbar(mesh, ax=ax, label="dB")
+    if band_hz:
+        for edge in band_hz:
+            ax.axhline(edge, color="w", ls="--", lw=0.8)
+    ax.set_xlabel("time, s")
+    ax.set_ylabel("frequency, Hz")
+    ax.set_title(title or "Spectrogram" + (" (dashed: demodulation band)" if band_hz else ""))
+    ax.grid(False)
+    fig.tight_layout()
+    return fig, ax
+
+
+def kurtogram(kg, fs: float, *, title: str = ""):
+    """The fast kurtogram: spectral kurtosis per level and band, the chosen band outlined."""
+    fig, ax = figure(9.0, 3.4)
+    plt = pyplot()
+    levels = list(kg.levels)
+    vmax = max(float(np.nanmax(s)) if np.isfinite(s).any() else 0.0 for s in kg.sk) or 1.0
+    cmap = plt.get_cmap("magma")
+    for i, (lev, sk) in enumerate(zip(levels, kg.sk)):
+        width = fs / 2 / len(sk)
+        for j, v in enumerate(sk):
+            colour = "#eeeeee" if not np.isfinite(v) else cmap(max(0.0, float(v)) / vmax)
+            ax.add_patch(plt.Rectangle((j * width, i - 0.5), width, 1.0, color=colour, lw=0))
+    chosen = levels.index(kg.level)
+    ax.add_patch(plt.Rectangle((kg.band_hz[0], chosen - 0.5), kg.band_hz[1] - kg.band_hz[0], 1.0,
+                               fill=False, ec="#00bcd4", lw=2.0))
+    ax.set_xlim(0, fs / 2)
+    ax.set_ylim(len(levels) - 0.5, -0.5)
+    ax.set_yticks(range(len(levels)))
+    ax.set_yticklabels([f"{lv:g}" for lv in levels])
+    ax.set_xlabel("frequency, Hz")
+    ax.set_ylabel("level")
+    ax.grid(False)
+    sm = plt.cm.ScalarMappable(cmap=cmap, norm=plt.Normalize(0, vmax))
+    fig.colorbar(sm, ax=ax, label="spectral kurtosis")
+    ax.set_title(title or f"Fast kurtogram: band {kg.band_hz[0]:.0f}–{kg.band_hz[1]:.0f} Hz, SK {kg.max_sk:.2f}")
+    fig.tight_layout()
+    return fig, ax
+
+
+def trend(times_s: np.ndarray, series: dict[str, np.ndarray], *, title: str = "Trend", ylabel: str = ""):
+    fig, ax = figure(9.0, 2.8)
+    for i, (name, v) in enumerate(series.items()):
+        ax.plot(times_s, v, marker=".", ms=3, lw=0.8, label=name, color=f"C{i}")
+    ax.set_xlabel("time since start, s")
+    ax.set_ylabel(ylabel)
+    ax.set_title(title)
+    if series:
+        ax.legend(loc="upper left", ncol=4)
+    fig.tight_layout()
+    return fig, ax
+
+
+def alert_timeline(alerts: Iterable[dict], t0_ns: int, *, title: str = "Alert timeline"):
+    """One row per bearing; each alert a dot in its state's colour at its time."""
+    alerts = list(alerts)
+    bearings = sorted({a["bearing"] for a in alerts})
+    fig, ax = figure(9.0, max(1.6, 0.5 * len(bearings) + 1.0))
+    for a in alerts:
+        y = bearings.index(a["bearing"])
+        ax.plot([(a["time_ns"] - t0_ns) / 1e9], [y], "o", color=STATE_COLOURS.get(a["state"], "#616161"), ms=7)
+        ax.text((a["time_ns"] - t0_ns) / 1e9, y + 0.18, f"{a['state']}: {a['fault']}", fontsize=7, ha="center")
+    ax.set_yticks(range(len(bearings)))
+    ax.set_yticklabels(bearings)
+    ax.set_ylim(-0.6, len(bearings) - 0.3)
+    ax.set_xlabel("time since start, s")
+    ax.set_title(title if alerts else title + " (no alerts)")
+    fig.tight_layout()
+    return fig, ax

@@ -35,17 +35,21 @@ class SensorPath(BaseModel):
 
     Defaults are calibrated, not from the paper: a 4 kHz mode with 3 % damping is typical of a small
     pedestal housing (Sawalhi & Randall, MSSP 22 (2008) 1924, model a pedestal resonance in the kHz
-    range); the modal mass of 0.05 kg sets how strongly the contact-force transients excite it; the
-    noise of 0.03 m/s² RMS (~3 mg) is that of a general-purpose ICP accelerometer plus DAQ over 12.8 kHz.
+    range). The modal mass (0.2 kg, of the order of the housing's) sets how strongly the contact-force
+    transients excite it: with it an outer-race spall at 5000 rpm reads ~2–3 g RMS on the housing, the
+    healthy bearing ~0.2 g. The noise, 0.3 m/s² RMS (~30 mg over 12.8 kHz at fs = 25.6 kHz), stands for
+    the broadband background of a running machine plus the sensor and DAQ, not the sensor alone (a
+    general-purpose ICP accelerometer is ~1 mg): with it the healthy bearing's high band (above ~5 kHz,
+    where its Hertz load-zone entries carry ~0.1 m/s²) is background-dominated, as on a real machine.
     """
 
     model_config = ConfigDict(frozen=True, extra="forbid")
 
     resonance_hz: float = Field(default=4000.0, gt=10.0, lt=1e5)
     damping_ratio: float = Field(default=0.03, gt=0.0, lt=1.0)
-    modal_mass_kg: float = Field(default=0.05, gt=0.0, lt=1e3)
+    modal_mass_kg: float = Field(default=0.2, gt=0.0, lt=1e3)
     gain: float = Field(default=1.0, gt=0.0, lt=1e6)
-    noise_ms2_rms: float = Field(default=0.03, ge=0.0, lt=1e4)
+    noise_ms2_rms: float = Field(default=0.3, ge=0.0, lt=1e4)
     seed: int = Field(default=0, ge=0)
 
 

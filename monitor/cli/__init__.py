@@ -19,6 +19,7 @@ COMMAND_MODULES = [
     "monitor.cli.router",
     "monitor.cli.rsm",
     "monitor.cli.bench",
+    "monitor.cli.simulate",
 ]
 
 

@@ -20,6 +20,9 @@ COMMAND_MODULES = [
     "monitor.cli.rsm",
     "monitor.cli.bench",
     "monitor.cli.simulate",
+    "monitor.cli.diagnose",
+    "monitor.cli.validate",
+    "monitor.cli.demo",
 ]
 
 

@@ -223,7 +223,9 @@ def refine_frequency(
     with np.errstate(divide="ignore", invalid="ignore"):
         ratio = amp3[pos] / floors[None, :]
         score = np.nansum(np.log(np.maximum(ratio, 1e-12)), axis=1)
-    best = int(np.argmax(score))
+    # The ±1-bin max makes the score flat over a small plateau of scales: take its centre, not its edge.
+    top = np.flatnonzero(score >= score.max() - 1e-9)
+    best = int(top[top.size // 2])
     mean_snr = float(np.exp(score[best] / hmax))
     if not mean_snr >= min_snr:
         return float(f0_hz), mean_snr

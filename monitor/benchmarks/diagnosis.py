@@ -1,0 +1,76 @@
+"""Benchmark: the full diagnosis of a 1 s window at 51.2 kHz against a plain scipy envelope path.
+
+Both run in the same process on the same window, interleaved, median of repeats:
+
+* full: `monitor.diagnosis.diagnose_signal` — sensor checks, speed refinement, shaft-line removal,
+  fast kurtogram (band selection), squared envelope spectrum, matching of all families, fusion;
+* plain: Butterworth band-pass (order 4, SOS) + ``sosfiltfilt`` + ``hilbert`` + ``rfft`` of the squared
+  envelope, on a band fixed in advance (what most tutorials and peers do, with no band selection at all).
+
+Figures: ``diagnosis_ms_51k2`` (DESIGN.md target ≤ 5 ms), ``plain_envelope_ms_51k2`` and their ratio
+``diagnosis_vs_plain_envelope`` (issue 2 target ≤ 2.0).
+"""
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+NAME = "diagnosis"
+FS = 51200.0
+SHAFT_HZ = 25.0
+
+
+def window(seed: int = 0) -> np.ndarray:
+    """1 s at 51.2 kHz: an outer-race impulse train (BPFO of a 6205 at 25 Hz, 1 % jitter) ringing a
+    6 kHz resonance, plus shaft harmonics and white noise."""
+    from simulator import defect_frequencies, lookup_bearing
+
+    rng = np.random.default_rng(seed)
+    n = int(FS)
+    t = np.arange(n) / FS
+    bpfo = defect_frequencies(lookup_bearing("6205"), SHAFT_HZ).bpfo
+    x = np.zeros(n)
+    period = FS / bpfo
+    k = np.arange(int(n / period) + 1)
+    idx = np.round(k * period + 0.01 * period * rng.standard_normal(k.size)).astype(int)  # slip jitter
+    idx = idx[(idx >= 0) & (idx < n)]
+    x[idx] = 1.0
+    ring = np.exp(-2000.0 * t[:400]) * np.sin(2 * np.pi * 6000.0 * t[:400])
+    x = np.convolve(x, ring)[:n]
+    x += 0.3 * np.sin(2 * np.pi * SHAFT_HZ * t) + 0.1 * np.sin(2 * np.pi * 2 * SHAFT_HZ * t)
+    return x + 0.1 * rng.standard_normal(n)
+
+
+def plain_envelope(x: np.ndarray, fs: float, band=(4000.0, 8000.0)) -> np.ndarray:
+    """The reference path: SOS Butterworth band-pass, zero phase, Hilbert envelope², rfft."""
+    from scipy import fft, signal
+
+    sos = signal.butter(4, band, btype="bandpass", fs=fs, output="sos")
+    y = signal.sosfiltfilt(sos, x)
+    e = np.abs(signal.hilbert(y)) ** 2
+    return np.abs(fft.rfft(e - e.mean())) * (2.0 / e.size)
+
+
+def run(progress) -> dict[str, float]:
+    from monitor.diagnosis import diagnose_signal
+    from simulator import lookup_bearing
+
+    x = window()
+    geometry = lookup_bearing("6205")
+    d = diagnose_signal(x, FS, geometry, SHAFT_HZ)  # warm-up (imports, FFT plans, caches)
+    plain_envelope(x, FS)
+    progress(f"verdict on the bench window: {d.fault} ({d.confidence:.2f}), band {d.band_hz}")
+    full, plain = [], []
+    for _ in range(30):
+        t0 = time.perf_counter()
+        diagnose_signal(x, FS, geometry, SHAFT_HZ)
+        t1 = time.perf_counter()
+        plain_envelope(x, FS)
+        t2 = time.perf_counter()
+        full.append(t1 - t0)
+        plain.append(t2 - t1)
+    f_ms = 1e3 * float(np.median(full))
+    p_ms = 1e3 * float(np.median(plain))
+    progress(f"full diagnosis {f_ms:.2f} ms, plain envelope {p_ms:.2f} ms (median of 30)")
+    return {"diagnosis_ms_51k2": f_ms, "plain_envelope_ms_51k2": p_ms, "diagnosis_vs_plain_envelope": f_ms / p_ms}

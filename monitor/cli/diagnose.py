@@ -1,0 +1,57 @@
+"""`bearing-monitor diagnose`: which part of the bearing is faulty in a recording, how sure, and why."""
+from __future__ import annotations
+
+import argparse
+
+from monitor.cli._output import print_json, table
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("diagnose", help="diagnose a recording (.wav .csv .npy .npz .mat)")
+    p.add_argument("path", metavar="PATH", help="recording file")
+    p.add_argument("--fs", type=float, default=None, help="sample rate in Hz (for files that do not carry it)")
+    speed = p.add_mutually_exclusive_group()
+    speed.add_argument("--rpm", type=float, default=None, help="shaft speed in rev/min (default: from the file)")
+    speed.add_argument("--shaft-hz", type=float, default=None, help="shaft speed in Hz")
+    p.add_argument("--bearing", default=None, help="catalogue name, e.g. 6205 or 'SKF 6205-2RS JEM'")
+    p.add_argument("--geometry", default=None, help="balls=9,ball_mm=7.94,pitch_mm=39.04,angle_deg=0")
+    p.add_argument("--channel", default=None, help="channel name or 0-based index (default: the first)")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from monitor.cli.freqs import resolve_geometry, shaft_hz_from
+    from monitor.diagnosis import diagnose_signal
+    from monitor.readers import read_recording
+    from simulator import InputError
+
+    geometry = resolve_geometry(args.bearing, args.geometry)
+    rec = read_recording(args.path, args.channel, args.fs)
+    rpm, shaft_hz = args.rpm, args.shaft_hz
+    if rpm is None and shaft_hz is None:
+        if rec.rpm is None:
+            raise InputError(f"{args.path}: the file does not give the shaft speed; give --rpm or --shaft-hz")
+        rpm = rec.rpm
+    d = diagnose_signal(rec.samples, rec.fs, geometry, shaft_hz_from(rpm, shaft_hz),
+                        provenance={"source": rec.source, "channel": rec.channel})
+    if d.fault == "unknown":
+        # A flat or clipped sensor is a problem with the input, not a verdict on the bearing.
+        raise InputError(f"{args.path} [{rec.channel}]: {d.reason}")
+    if args.json:
+        print_json(d.model_dump(mode="json"))
+        return 0
+    print(summary(d, f"{rec.source} [{rec.channel}], {rec.fs:g} Hz, {rec.samples.size / rec.fs:.3g} s, {geometry.name}"))
+    return 0
+
+
+def summary(d, header: str) -> str:
+    """Short text for people: verdict, speed, band, the evidence table."""
+    lines = [header, f"verdict: {d.fault} (confidence {d.confidence:.2f}, severity {d.severity})",
+             f"shaft {d.shaft_hz:.4g} Hz (given {d.shaft_hz_given:.4g} Hz); demodulated "
+             f"{d.band_hz[0]:.0f}-{d.band_hz[1]:.0f} Hz", d.reason]
+    if d.evidence:
+        rows = [(e.name, round(e.expected_hz, 2), round(e.found_hz, 2), f"{e.snr_db:.1f}", f"{e.amplitude:.3g}")
+                for e in d.evidence[:10]]
+        lines += ["", table(rows, ["line", "expected Hz", "found Hz", "SNR dB", "amplitude"])]
+    return "\n".join(lines)

@@ -1,0 +1,141 @@
+"""diagnose_signal: synthetic faults with known answers, sensor problems, the fusion hook, purity."""
+import json
+
+import numpy as np
+import pytest
+
+from monitor.diagnosis import Assessment, Diagnosis, DiagnosisConfig, diagnose_signal
+from simulator import defect_frequencies, lookup_bearing
+from simulator.errors import InputError
+
+FS = 12000.0
+FR = 29.5
+G = lookup_bearing("6205")
+F = defect_frequencies(G, FR)
+
+
+def fault_signal(rate_hz, seconds=1.5, fres=3300.0, am_hz=None, noise=0.15, seed=0):
+    """Impulses at ``rate_hz`` (with 0.5 % random jitter, as slip does) ringing a resonance; for an inner
+    race, amplitude-modulated at ``am_hz`` (the spall passes through the load zone once per turn)."""
+    rng = np.random.default_rng(seed)
+    n = int(FS * seconds)
+    times = np.arange(0, seconds, 1 / rate_hz) + 0.005 / rate_hz * rng.standard_normal(int(np.ceil(seconds * rate_hz)))
+    times = times[(times >= 0) & (times < seconds)]
+    x = np.zeros(n)
+    amp = 1.0 if am_hz is None else 1.0 + 0.8 * np.cos(2 * np.pi * am_hz * times)
+    x[(times * FS).astype(int)] = amp
+    t = np.arange(300) / FS
+    x = np.convolve(x, np.exp(-900 * t) * np.sin(2 * np.pi * fres * t))[:n]
+    x += 0.2 * np.sin(2 * np.pi * FR * np.arange(n) / FS)  # unbalance: a shaft line, not a fault
+    return x + noise * rng.standard_normal(n)
+
+
+@pytest.mark.parametrize("fault,rate,am", [
+    ("outer_race", F.bpfo, None),
+    ("inner_race", F.bpfi, FR),
+    ("ball", F.two_bsf, F.ftf),
+])
+def test_synthetic_faults_are_recognised(fault, rate, am):
+    d = diagnose_signal(fault_signal(rate, am_hz=am), FS, G, FR)
+    assert d.fault == fault, d.reason
+    assert d.confidence > 0.9
+    assert d.deciding_line and d.evidence[0].fault == fault
+    top = d.evidence[0]
+    # The deciding line is a member of the family within the 3 % slip tolerance.
+    h = int(top.name.split("*")[1].rstrip("+-frtf").rstrip("-+")[:1])
+    assert abs(top.found_hz / (h * rate) - 1) < 0.03 or "fr" in top.name or "ftf" in top.name
+    assert d.severity in ("low", "medium", "high") and d.severity_index > 0
+
+
+def test_noise_and_shaft_lines_are_healthy():
+    rng = np.random.default_rng(5)
+    n = int(FS * 2)
+    t = np.arange(n) / FS
+    x = rng.standard_normal(n) + sum(0.5 / h * np.sin(2 * np.pi * h * FR * t) for h in range(1, 8))
+    d = diagnose_signal(x, FS, G, FR)
+    assert d.fault == "healthy" and d.confidence > 0.7 and d.severity == "none"
+
+
+def test_flat_and_clipped_are_unknown_not_faults():
+    d = diagnose_signal(np.full(24000, 0.01), FS, G, FR)
+    assert d.fault == "unknown" and "flat" in d.reason
+    x = fault_signal(F.bpfo)
+    d = diagnose_signal(np.clip(x, -0.3, 0.3), FS, G, FR)
+    assert d.fault == "unknown" and "clipped" in d.reason and d.provenance["sensor_problem"] == "clipped"
+
+
+def test_bad_input_raises():
+    x = fault_signal(F.bpfo)
+    bad = x.copy()
+    bad[10] = np.inf
+    with pytest.raises(InputError, match="NaN or inf"):
+        diagnose_signal(bad, FS, G, FR)
+    with pytest.raises(InputError, match="too short"):
+        diagnose_signal(x[:2000], FS, G, FR)  # 0.17 s < 4/FTF = 0.34 s
+    with pytest.raises(InputError):
+        diagnose_signal(x, FS, G, 0.0)
+    with pytest.raises(InputError):
+        diagnose_signal(x, -1.0, G, FR)
+    with pytest.raises(InputError, match="too low"):
+        diagnose_signal(x, 1000.0, G, FR)
+
+
+def test_input_not_mutated():
+    x = fault_signal(F.bpfi, am_hz=FR)
+    ro = x.copy()
+    ro.flags.writeable = False
+    diagnose_signal(ro, FS, G, FR)
+    np.testing.assert_array_equal(ro, x)
+
+
+def test_shaft_speed_is_refined_within_tolerance():
+    x = fault_signal(F.bpfo)
+    t = np.arange(x.size) / FS
+    x = x + sum(0.3 / h * np.sin(2 * np.pi * h * FR * t + h) for h in range(2, 9))  # shaft harmonics 1..8
+    d = diagnose_signal(x, FS, G, FR * 1.01)  # given speed 1 % high
+    assert d.shaft_hz == pytest.approx(FR, rel=0.002)  # 0.2 %: two grid steps of the comb at 8·fr
+    assert d.shaft_hz_given == pytest.approx(FR * 1.01)
+    assert d.fault == "outer_race"
+
+
+class VetoBall:
+    """A stand-in for a later classifier: strong evidence for a ball fault."""
+
+    name, version, weight = "test-classifier", "0.1", 1.0
+
+    def __call__(self, ctx):
+        assert ctx.ses.amplitude.size > 0 and ctx.freqs.bpfo > 0  # the shared context is available
+        return Assessment(assessor=self.name, version=self.version, scores={"ball": 50.0})
+
+
+def test_fusion_hook_combines_assessors():
+    x = fault_signal(F.bpfo)
+    alone = diagnose_signal(x, FS, G, FR)
+    fused = diagnose_signal(x, FS, G, FR, assessors=[VetoBall()])
+    assert alone.fault == "outer_race"
+    assert fused.model_versions["test-classifier"] == "0.1"
+    # Log-odds add: +50 nats for ball outweighs the envelope's outer-race evidence on this signal only
+    # if that evidence is < 50 nats; the probabilities must reflect the sum either way.
+    env = alone.provenance["assessor_notes"]["envelope"]
+    assert set(fused.probabilities) == {"healthy", "outer_race", "inner_race", "ball", "cage"}
+    assert fused.probabilities["ball"] > alone.probabilities["ball"]
+    assert abs(sum(fused.probabilities.values()) - 1) < 1e-9 and env["outer_race"]["gated"]
+
+
+def test_json_round_trip():
+    d = diagnose_signal(fault_signal(F.bpfo), FS, G, FR)
+    blob = json.dumps(d.model_dump(mode="json"))
+    back = Diagnosis.model_validate_json(blob)
+    assert back == d
+    keys = json.loads(blob)
+    assert {"fault", "confidence", "shaft_hz", "frequencies", "evidence", "severity", "model_versions",
+            "provenance"} <= set(keys)
+    assert set(keys["frequencies"]) == {"ftf", "bpfo", "bpfi", "bsf", "two_bsf", "vc"}
+    assert {"name", "expected_hz", "found_hz", "amplitude", "snr"} <= set(keys["evidence"][0])
+
+
+def test_config_is_validated():
+    with pytest.raises(ValueError):
+        DiagnosisConfig(slip_tolerance=0.5)
+    with pytest.raises(ValueError):
+        DiagnosisConfig(unknown_key=1)

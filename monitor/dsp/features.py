@@ -1,15 +1,24 @@
 """Named, versioned feature vectors of one vibration window: the ONE path shared by training and the live pipeline.
 
-Two groups (issue 5):
+Every window is first brought to the analysis rate `ANALYSIS_FS` (12 kHz, polyphase resampling with a
+Kaiser anti-alias filter, `scipy.signal.resample_poly`) so that every feature means the same at any
+recording rate: a kurtosis or an octave-band fraction of a 48 kHz record would otherwise see 4× the
+bandwidth of a 12 kHz one. Rates below `ANALYSIS_FS` are refused.
 
-* **Time domain** (Lei et al., MSSP 2008; Samanta & Al-Balushi, MSSP 17 (2003) 317 — the statistics the
-  paper's refs. 1–13 feed their ANNs/SVMs): RMS, peak, crest factor, kurtosis, skewness, shape and impulse
-  factors. RMS and peak carry the signal's units and gain; the others are dimensionless.
-* **Envelope domain**, normalised so they transfer across bearings, speeds and sensor gains: for each
-  defect family (BPFO, BPFI, 2·BSF, FTF; plus BSF, the ±fr sidebands of BPFI and the ±FTF sidebands of
-  2·BSF) the squared-envelope-spectrum line amplitude at harmonics of the family's *order* of the shaft
-  speed, relative to a robust local noise floor (dB); the line's modulation index (amplitude / envelope
-  mean, gain free); fractions of the signal power in octave bands relative to the sample rate.
+Groups (issue 5):
+
+* **Time domain** (Samanta & Al-Balushi, MSSP 17 (2003) 317; Lei, He & Zi, MSSP 22 (2008) 419 — the
+  statistics the paper's refs. 1–13 feed their ANNs/SVMs): RMS, peak, crest factor, kurtosis, skewness,
+  shape and impulse factors. RMS and peak carry the signal's units and gain; the others are dimensionless.
+* **Envelope domain**, normalised so they transfer across bearings, speeds and sensor gains. The squared
+  envelope spectrum (`monitor.dsp.envelope`) of a wide band above the highest line read is matched by
+  `monitor.dsp.peaks.match_family` for each family — BPFO, BPFI (±fr sidebands), 2·BSF (±FTF sidebands),
+  FTF, BSF, and the shaft harmonics — at harmonics of the family's *order* of the shaft speed; each line is
+  its SNR in dB over the robust local floor. Plus the lines' modulation index (amplitude / envelope
+  mean, gain free) and the envelope spectrum's kurtosis.
+* **Kurtogram** (`monitor.dsp.kurtogram`, Antoni 2007): maximum spectral kurtosis and its band's centre
+  and width relative to fs.
+* **Band energies**: fractions of the power in octave bands below the analysis Nyquist frequency.
 
 Rules that keep training and inference identical: every value is a float in a fixed order given by
 `feature_names()`; a model records `FEATURE_VERSION` and the names it was trained on and refuses a vector
@@ -19,48 +28,67 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from fractions import Fraction
 
 import numpy as np
 from scipy import fft as sfft
-from scipy import stats
+from scipy import signal, stats
 
-from monitor.dsp.envelope import EnvelopeSpectrum, squared_envelope_spectrum
+from monitor.dsp.envelope import ses_from_rfft
+from monitor.dsp.kurtogram import kurtogram_from_rfft
+from monitor.dsp.peaks import match_family
 from simulator.errors import InputError
 from simulator.geometry import BearingGeometry
 from simulator.kinematics import defect_frequencies
 
-FEATURE_VERSION = "1"
+FEATURE_VERSION = "2"
+
+#: Every window is analysed at this rate (Hz); see the module docstring.
+ANALYSIS_FS = 12_000.0
 
 #: Time-domain statistics, in this order.
 TIME_FEATURES = ("rms", "peak", "crest", "kurtosis", "skewness", "shape_factor", "impulse_factor")
 
-#: Envelope line families: name -> harmonics read. Orders come from the geometry at the given shaft speed.
-FAMILY_HARMONICS = {"ftf": 3, "shaft": 3, "bpfo": 3, "bpfi": 3, "bsf": 2, "two_bsf": 3}
+#: Envelope line families: name -> (harmonics read, sideband family or None).
+FAMILIES = {
+    "bpfo": (3, None),
+    "bpfi": (3, "shaft"),
+    "two_bsf": (3, "ftf"),
+    "ftf": (3, None),
+    "bsf": (2, None),
+    "shaft": (3, None),
+}
 
-#: Sideband sets: (carrier family, modulating family) read at harmonic 1 of the carrier, ±1 modulation.
-SIDEBANDS = (("bpfi", "shaft"), ("two_bsf", "ftf"))
+#: Families whose fundamental's modulation index is a feature.
+MOD_INDEX_FAMILIES = ("bpfo", "bpfi", "two_bsf", "ftf")
 
-#: Octave bands of the raw power spectrum, relative to Nyquist: band k spans fs/2 · [2^-(k+1), 2^-k].
+#: Octave bands of the power spectrum: band k spans ANALYSIS_FS/2 · [2^-(k+1), 2^-k] (k = 0: 3–6 kHz).
 N_OCTAVES = 6
 
-#: Slip tolerance of a line, relative (a few per cent: Randall & Antoni 2011 §2 quote 1–2 % slip).
-SLIP = 0.02
+#: Slip tolerance of a fundamental (relative): Randall & Antoni 2011 §2 quote 1–2 % slip; 3 % as the
+#: diagnosis uses (`monitor.diagnosis.DiagnosisConfig.slip_tolerance`).
+SLIP = 0.03
 
-#: Floor and ceiling of an SNR feature in dB: below 0 dB a "line" is noise; the ceiling keeps a clean
-#: simulated line (no noise at all) from producing values that no real record ever has.
+#: Range of an SNR feature in dB: below −10 dB a reading is a hole in the spectrum, not information; the
+#: ceiling keeps a clean simulated line (hardly any noise) from values no real record has.
 SNR_RANGE_DB = (-10.0, 60.0)
+
+#: Kurtogram: deepest level (bandwidth fs/2^7 = 94 Hz at 12 kHz) and the narrowest band in units of
+#: (BPFI + fr) — the same as the diagnosis (`DiagnosisConfig.max_level`, ``min_band_factor``).
+KURTOGRAM_LEVEL = 6
+KURTOGRAM_BAND_FACTOR = 3.0
 
 
 def feature_names() -> tuple[str, ...]:
     """Names of the features in vector order (for `FEATURE_VERSION`)."""
     names = list(TIME_FEATURES)
-    for fam, nh in FAMILY_HARMONICS.items():
+    for fam, (nh, sb) in FAMILIES.items():
         names += [f"env_{fam}_h{h}_snr_db" for h in range(1, nh + 1)]
-    for carrier, mod in SIDEBANDS:
-        names.append(f"env_{carrier}_sb_{mod}_snr_db")
-    for fam in ("bpfo", "bpfi", "two_bsf", "ftf"):
-        names.append(f"env_{fam}_h1_log_mod")
+        if sb is not None:
+            names.append(f"env_{fam}_sb_{sb}_snr_db")
+    names += [f"env_{fam}_h1_log_mod" for fam in MOD_INDEX_FAMILIES]
     names.append("env_log_kurtosis")
+    names += ["kurtogram_log_sk", "kurtogram_center_rel", "kurtogram_width_rel"]
     names += [f"octave_{k}_power_frac" for k in range(N_OCTAVES)]
     return tuple(names)
 
@@ -90,6 +118,25 @@ class FeatureVector:
         return float(self.values[self.names.index(name)])
 
 
+def to_analysis_rate(x: np.ndarray, fs: float) -> np.ndarray:
+    """Resample ``x`` (shape (n,)) from ``fs`` to `ANALYSIS_FS`; returns shape (≈ n·ANALYSIS_FS/fs,).
+
+    Polyphase resampling by the rational ratio ANALYSIS_FS/fs (`scipy.signal.resample_poly`, Kaiser
+    window β = 5: its anti-alias filter is −3 dB at ~0.95 of the new Nyquist frequency). ``fs`` below
+    the analysis rate raises `InputError` (upsampling adds no information and fakes the top octaves).
+    """
+    if fs < ANALYSIS_FS * (1 - 1e-9):
+        raise InputError(
+            f"sample rate {fs:g} Hz is below the feature analysis rate {ANALYSIS_FS:g} Hz"
+        )
+    ratio = Fraction(ANALYSIS_FS / fs).limit_denominator(4096)
+    if ratio == 1:
+        return np.asarray(x, dtype=float)
+    if abs(float(ratio) - ANALYSIS_FS / fs) > 1e-6 * ANALYSIS_FS / fs:
+        raise InputError(f"sample rate {fs:g} Hz has no small rational ratio to {ANALYSIS_FS:g} Hz")
+    return signal.resample_poly(np.asarray(x, dtype=float), ratio.numerator, ratio.denominator)
+
+
 def time_features(x: np.ndarray) -> np.ndarray:
     """Time-domain statistics of a window, shape (7,) in the order of `TIME_FEATURES`.
 
@@ -102,51 +149,18 @@ def time_features(x: np.ndarray) -> np.ndarray:
     a = np.abs(y)
     peak = float(a.max())
     mean_abs = float(a.mean())
-    if rms <= 0 or mean_abs <= 0:
+    if rms <= 1e-12 * max(peak, 1e-300) or mean_abs <= 0:
         raise InputError("flat window: zero variance, no features can be computed")
     kurt = float(stats.kurtosis(y, fisher=False, bias=True))
     skew = float(stats.skew(y, bias=True))
     return np.array([rms, peak, peak / rms, kurt, skew, rms / mean_abs, peak / mean_abs])
 
 
-def line_snr_db(ses: EnvelopeSpectrum, f_hz: float, *, slip: float = SLIP) -> float:
-    """Level of the envelope line near ``f_hz`` over the local noise floor, dB (20·log10 of amplitudes).
+def octave_power_fractions(x: np.ndarray) -> np.ndarray:
+    """Fractions of the (mean-removed) power of an `ANALYSIS_FS` window in octave bands, shape (`N_OCTAVES`,).
 
-    The line is the maximum within ``f_hz·(1 ± slip)`` (at least ±1.5 grid bins, so a line between bins
-    is caught); the floor is the median of the spectrum over ``f_hz·(1 ± 0.25)`` without that search
-    region — a median ignores the few other lines inside the window (Randall & Antoni 2011 §3.3 judge
-    envelope lines against the local level, not the global maximum).
-    """
-    df = ses.bin_hz
-    tol = max(slip * f_hz, 1.5 * df)
-    half = max(0.25 * f_hz, 12 * df)
-    fr = ses.freqs_hz
-    if f_hz + half >= fr[-1] or f_hz - tol <= 0:
-        raise InputError(
-            f"envelope spectrum (to {fr[-1]:.4g} Hz) does not cover the line at {f_hz:.4g} Hz and its floor"
-        )
-    i0, i1 = np.searchsorted(fr, [f_hz - tol, f_hz + tol])
-    j0, j1 = np.searchsorted(fr, [max(f_hz - half, df), f_hz + half])
-    line = float(ses.amplitude[i0 : i1 + 1].max())
-    floor_bins = np.concatenate([ses.amplitude[j0:i0], ses.amplitude[i1 + 1 : j1]])
-    floor = float(np.median(floor_bins))
-    tiny = 1e-12 * max(ses.dc, 1e-300)  # guards log(0) on a noiseless simulated record
-    snr = 20.0 * math.log10((line + tiny) / (floor + tiny))
-    return float(np.clip(snr, *SNR_RANGE_DB))
-
-
-def _line_amplitude(ses: EnvelopeSpectrum, f_hz: float, slip: float = SLIP) -> float:
-    tol = max(slip * f_hz, 1.5 * ses.bin_hz)
-    i0, i1 = np.searchsorted(ses.freqs_hz, [f_hz - tol, f_hz + tol])
-    return float(ses.amplitude[i0 : i1 + 1].max())
-
-
-def octave_power_fractions(x: np.ndarray, fs: float) -> np.ndarray:
-    """Fractions of the (mean-removed) power in octave bands below Nyquist, shape (`N_OCTAVES`,).
-
-    Band k spans ``fs/2 · [2^-(k+1), 2^-k]`` (k = 0 is the top octave); the bands are relative to fs so
-    the feature is defined for any sample rate. Parseval on the rfft; the residue below the last band is
-    left out, so the fractions sum to ≤ 1.
+    Band k spans ``ANALYSIS_FS/2 · [2^-(k+1), 2^-k]`` (k = 0 is the top octave, 3–6 kHz). Parseval on the
+    rfft; the residue below the last band is left out, so the fractions sum to ≤ 1.
     """
     y = np.asarray(x, dtype=float)
     p = np.abs(sfft.rfft(y - y.mean())) ** 2
@@ -161,14 +175,17 @@ def octave_power_fractions(x: np.ndarray, fs: float) -> np.ndarray:
 
 
 def min_window_s(geometry: BearingGeometry, shaft_hz: float) -> float:
-    """Shortest window in s whose resolution separates the lowest line (FTF) from DC and its floor.
+    """Shortest window in s for the envelope features: the resolution fs/n must be ≤ FTF/4.
 
-    The FTF line must lie ≥ 4 resolution bins ``fs/n`` above 0 Hz, so that its ±slip search region and
-    a floor window of ≥ 12 grid bins (`line_snr_db`; grid fs/(2n)) fit between DC and the line's 2nd
-    harmonic: ``n/fs ≥ 4/FTF``.
+    The same bound as the diagnosis (`monitor.diagnosis.required_duration_s`): the ±FTF sidebands of
+    2·BSF then fall ≥ 4 resolution bins from their carrier.
     """
-    ftf = defect_frequencies(geometry, shaft_hz).ftf
-    return 4.0 / ftf
+    return 4.0 / defect_frequencies(geometry, shaft_hz).ftf
+
+
+def _snr_db(snr: float) -> float:
+    db = 20.0 * math.log10(snr) if snr > 0 else -math.inf
+    return float(np.clip(db, *SNR_RANGE_DB))
 
 
 def extract_features(x: np.ndarray, fs: float, geometry: BearingGeometry, shaft_hz: float) -> FeatureVector:
@@ -177,13 +194,13 @@ def extract_features(x: np.ndarray, fs: float, geometry: BearingGeometry, shaft_
     Parameters
     ----------
     x : ndarray, shape (n,)
-        Acceleration samples (any units; only ``rms`` and ``peak`` depend on them).
+        Acceleration samples (any units; only ``rms`` and ``peak`` depend on them). Not modified.
     fs : float
-        Sample rate in Hz.
+        Sample rate in Hz, ≥ `ANALYSIS_FS`.
     geometry : BearingGeometry
         The monitored bearing (defect orders).
     shaft_hz : float
-        Shaft speed in Hz.
+        Shaft speed in Hz (as refined by the diagnosis where one runs).
 
     Returns
     -------
@@ -193,8 +210,8 @@ def extract_features(x: np.ndarray, fs: float, geometry: BearingGeometry, shaft_
     Raises
     ------
     InputError
-        Non-finite or flat samples, a window shorter than `min_window_s`, an envelope that cannot reach
-        the highest line read.
+        Non-finite or flat samples, fs below `ANALYSIS_FS`, a window shorter than `min_window_s`, lines
+        above what the analysis band can hold.
     """
     x = np.asarray(x, dtype=float)
     if x.ndim != 1:
@@ -210,34 +227,50 @@ def extract_features(x: np.ndarray, fs: float, geometry: BearingGeometry, shaft_
             f"window of {x.size / fs:.3g} s is too short for the envelope features at {shaft_hz:.4g} Hz "
             f"shaft speed: need at least {need_s:.3g} s"
         )
-    tf = time_features(x)
+    y = to_analysis_rate(x, fs)
+    fa = ANALYSIS_FS
+    n = y.size
+    res = fa / n
+    tf = time_features(y)
 
-    base = {
-        "ftf": freqs.ftf, "shaft": shaft_hz, "bpfo": freqs.bpfo, "bpfi": freqs.bpfi,
-        "bsf": freqs.bsf, "two_bsf": freqs.two_bsf,
-    }
-    f_top = max(base[f] * n for f, n in FAMILY_HARMONICS.items()) + shaft_hz
-    f_need = 1.3 * f_top  # the floor window reaches 25 % above the highest line read
-    if f_need >= fs / 2:
+    base = {"ftf": freqs.ftf, "shaft": shaft_hz, "bpfo": freqs.bpfo, "bpfi": freqs.bpfi,
+            "bsf": freqs.bsf, "two_bsf": freqs.two_bsf}
+    # Highest line read (harmonic + sideband, at the slip limit) plus the floor window above it
+    # (`match_family`: max(40 resolution bins, 0.2·f0)).
+    f_top = max(nh * base[f] * (1 + SLIP) + (base[sb] if sb else 0.0) + max(40 * res, 0.2 * base[f])
+                for f, (nh, sb) in FAMILIES.items())
+    # Demodulation band: from above the highest line (so the band holds the resonances the impacts
+    # excite, not the discrete lines themselves) to Nyquist. Wide on purpose: on CWRU records the
+    # kurtogram's pick is often an edge band near Nyquist, and a wide band keeps the fault lines.
+    low = 1.1 * f_top
+    if low >= 0.5 * fa * 0.8:
         raise InputError(
-            f"sample rate {fs:g} Hz is too low: envelope lines up to {f_top:.4g} Hz need fs > {2 * f_need:.4g} Hz"
+            f"shaft speed {shaft_hz:.4g} Hz puts the envelope lines (to {f_top:.4g} Hz) too close to the "
+            f"analysis Nyquist frequency {fa / 2:g} Hz"
         )
-    # Demodulation band: above the highest line read (so the band holds the resonance the impacts
-    # excite, not the lines themselves) up to Nyquist.
-    ses = squared_envelope_spectrum(x, fs, (f_need, fs / 2), f_max_hz=f_need)
-    env = []
-    for fam, nh in FAMILY_HARMONICS.items():
-        env += [line_snr_db(ses, h * base[fam]) for h in range(1, nh + 1)]
-    for carrier, mod in SIDEBANDS:
-        lo = line_snr_db(ses, base[carrier] - base[mod])
-        hi = line_snr_db(ses, base[carrier] + base[mod])
-        env.append(0.5 * (lo + hi))
+    spec = sfft.rfft(y - y.mean())
+    ses = ses_from_rfft(spec, n, fa, (low, 0.5 * fa), f_max_hz=f_top)
+    env: list[float] = []
+    mods: dict[str, float] = {}
     dc = max(ses.dc, 1e-300)
-    for fam in ("bpfo", "bpfi", "two_bsf", "ftf"):
-        env.append(math.log10(max(_line_amplitude(ses, base[fam]) / dc, 1e-12)))
+    for fam, (nh, sb) in FAMILIES.items():
+        m = match_family(ses.freqs_hz, ses.amplitude, fam, base[fam], harmonics=nh, tolerance=SLIP,
+                         sideband_hz=base[sb] if sb else None, sideband_name=sb or "fr",
+                         resolution_hz=ses.resolution_hz)
+        if len(m.harmonics) != nh:
+            raise InputError(f"envelope spectrum does not reach {nh} harmonics of {fam}")  # f_top guards
+        env += [_snr_db(ln.snr) for ln in m.harmonics]
+        if sb is not None:
+            h1_sb = [ln for ln in m.sidebands if ln.name.startswith(f"{fam}*1")]
+            env.append(float(np.mean([_snr_db(ln.snr) for ln in h1_sb])))
+        mods[fam] = m.harmonics[0].amplitude / dc
+    env += [math.log10(max(mods[f], 1e-12)) for f in MOD_INDEX_FAMILIES]
     # Peakiness of the envelope spectrum as a whole: many strong lines of any family raise it.
     env.append(math.log10(max(float(stats.kurtosis(ses.amplitude, fisher=False)), 1e-12)))
-    values = np.concatenate([tf, np.asarray(env), octave_power_fractions(x, fs)])
+    kg = kurtogram_from_rfft(spec, n, fa, max_level=KURTOGRAM_LEVEL,
+                             min_bandwidth_hz=KURTOGRAM_BAND_FACTOR * (freqs.bpfi + shaft_hz))
+    kgf = [math.log10(1.0 + max(kg.max_sk, 0.0)), kg.center_hz / fa, (kg.band_hz[1] - kg.band_hz[0]) / fa]
+    values = np.concatenate([tf, np.asarray(env), kgf, octave_power_fractions(y)])
     if not np.all(np.isfinite(values)):
         raise InputError("features are not finite (degenerate window)")
     return FeatureVector(values=values, names=feature_names())

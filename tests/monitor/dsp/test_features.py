@@ -116,5 +116,5 @@ def test_refuses_bad_windows():
         extract_features(np.where(np.arange(x.size) == 5, np.nan, x), FS, GEOM, SHAFT_HZ)
     with pytest.raises(InputError, match="flat"):
         extract_features(np.ones(x.size), FS, GEOM, SHAFT_HZ)
-    with pytest.raises(InputError, match="too low"):
+    with pytest.raises(InputError, match="below the feature analysis rate"):
         extract_features(x, 1000.0, GEOM, SHAFT_HZ)

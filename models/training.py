@@ -1,0 +1,398 @@
+"""Training and evaluation data for the fault classifiers, and honest evaluation by recording.
+
+Two sources:
+
+* **the virtual rig** (`simulator.rig.simulate` with the sensor path): a randomised design (`rig_design`)
+  over bearings, speeds, loads, clearances, damping, defect kinds, sizes and depths, secondary defects,
+  sensor resonances, gains and noise levels. Each case is one recording.
+* **recordings** (e.g. CWRU) passed in as arrays by the caller: this layer may not import the readers
+  (DESIGN.md import direction), so the CLI reads files and hands over `Recording` objects.
+
+Every recording is cut into windows (`dataset_from_recordings`); every window of a recording carries the
+recording's ``group``, and every split keeps groups whole (by file or by operating condition — never by
+windows of one recording; FIELD_NOTES.md). A recording's verdict is the class with the largest mean
+log-probability over its windows (independent windows: the product of their likelihoods).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+from typing import Callable, Iterable, Sequence
+
+import numpy as np
+
+from models.classifiers import LABELS
+from monitor.dsp.features import FEATURE_VERSION, extract_features, feature_names, min_window_s
+from simulator.defects import DEFAULT_BUMP_M, DEFAULT_WIDTH_M, Defect
+from simulator.errors import InputError
+from simulator.geometry import BearingGeometry, lookup_bearing
+from simulator.params import RigParameters, SensorPath
+from simulator.rig import simulate
+
+#: Label of a defect kind of the rig.
+RIG_LABEL = {None: "healthy", "outer": "outer_race", "inner": "inner_race", "ball": "ball"}
+
+#: CWRU manifest labels → diagnosis labels.
+CWRU_LABEL = {"normal": "healthy", "outer": "outer_race", "inner": "inner_race", "ball": "ball"}
+
+Progress = Callable[[str], None]
+
+
+@dataclass(frozen=True)
+class Recording:
+    """One channel of one recording with what is known about it.
+
+    Attributes
+    ----------
+    x : ndarray, shape (n,)
+        Acceleration samples (any units).
+    fs : float
+        Sample rate in Hz.
+    shaft_hz : float
+        Shaft speed in Hz.
+    geometry : BearingGeometry
+    label : str
+        One of `LABELS`.
+    name : str
+        Unique id (file name, or ``rig-0042``): the split group unless ``group`` is set.
+    source : str
+        ``"rig"``, ``"cwru"``, ...
+    group : str
+        Split group (default ``name``): recordings sharing a group are never on both sides of a split.
+    condition : dict
+        Operating condition and design factors (for model cards and condition splits).
+    """
+
+    x: np.ndarray
+    fs: float
+    shaft_hz: float
+    geometry: BearingGeometry
+    label: str
+    name: str
+    source: str = ""
+    group: str = ""
+    condition: dict = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if self.label not in LABELS:
+            raise InputError(f"recording {self.name}: label {self.label!r} is not one of {', '.join(LABELS)}")
+        if not self.group:
+            object.__setattr__(self, "group", self.name)
+
+
+@dataclass(frozen=True)
+class Dataset:
+    """Feature matrix of windows with their labels and recording groups.
+
+    Attributes
+    ----------
+    X : ndarray, shape (n_windows, n_features)
+    y : ndarray of str, shape (n_windows,)
+    groups : ndarray of str, shape (n_windows,)
+        The recording's split group.
+    recordings : ndarray of str, shape (n_windows,)
+        The recording's name.
+    sources : ndarray of str, shape (n_windows,)
+    feature_names : tuple of str
+    feature_version : str
+    """
+
+    X: np.ndarray
+    y: np.ndarray
+    groups: np.ndarray
+    recordings: np.ndarray
+    sources: np.ndarray
+    feature_names: tuple[str, ...] = field(default_factory=feature_names)
+    feature_version: str = FEATURE_VERSION
+
+    def __len__(self) -> int:
+        return int(self.y.size)
+
+    def subset(self, mask: np.ndarray) -> "Dataset":
+        return replace(self, X=self.X[mask], y=self.y[mask], groups=self.groups[mask],
+                       recordings=self.recordings[mask], sources=self.sources[mask])
+
+    def summary(self) -> dict:
+        """Counts of windows and recordings per class and source (for model cards)."""
+        out: dict = {"windows": len(self), "recordings": int(np.unique(self.recordings).size),
+                     "feature_version": self.feature_version, "per_class": {}, "sources": {}}
+        for lab in LABELS:
+            m = self.y == lab
+            if m.any():
+                out["per_class"][lab] = {"windows": int(m.sum()),
+                                         "recordings": int(np.unique(self.recordings[m]).size)}
+        for src in np.unique(self.sources):
+            m = self.sources == src
+            out["sources"][str(src)] = {"windows": int(m.sum()),
+                                        "recordings": int(np.unique(self.recordings[m]).size)}
+        return out
+
+
+def concat(datasets: Sequence[Dataset]) -> Dataset:
+    """One dataset of several (same feature version)."""
+    versions = {d.feature_version for d in datasets}
+    if len(versions) != 1:
+        raise InputError(f"cannot combine datasets of feature versions {sorted(versions)}")
+    return Dataset(
+        X=np.vstack([d.X for d in datasets]), y=np.concatenate([d.y for d in datasets]),
+        groups=np.concatenate([d.groups for d in datasets]),
+        recordings=np.concatenate([d.recordings for d in datasets]),
+        sources=np.concatenate([d.sources for d in datasets]),
+        feature_names=datasets[0].feature_names, feature_version=datasets[0].feature_version,
+    )
+
+
+def window_length_s(rec: Recording, window_s: float | None) -> float:
+    """The window length used for ``rec``: ``window_s``, or the features' minimum rounded up to 0.5 s."""
+    need = min_window_s(rec.geometry, rec.shaft_hz)
+    if window_s is None:
+        return max(1.0, math.ceil(need / 0.5) * 0.5)
+    return float(window_s)
+
+
+def windows_of(rec: Recording, window_s: float | None = None, hop_s: float | None = None) -> list[np.ndarray]:
+    """Consecutive windows of ``rec`` (views), ``window_s`` long every ``hop_s`` (default: no overlap)."""
+    w_s = window_length_s(rec, window_s)
+    n = int(round(w_s * rec.fs))
+    hop = n if hop_s is None else int(round(hop_s * rec.fs))
+    if rec.x.size < n:
+        raise InputError(f"recording {rec.name} ({rec.x.size / rec.fs:.3g} s) is shorter than one {w_s:g} s window")
+    return [rec.x[i : i + n] for i in range(0, rec.x.size - n + 1, hop)]
+
+
+def dataset_from_recordings(recordings: Iterable[Recording], *, window_s: float | None = None,
+                            hop_s: float | None = None, progress: Progress | None = None) -> Dataset:
+    """Features of every window of every recording."""
+    rows, y, groups, names, sources = [], [], [], [], []
+    recs = list(recordings)
+    for i, rec in enumerate(recs):
+        if progress is not None:
+            progress(f"features {i + 1}/{len(recs)}: {rec.name}")
+        for w in windows_of(rec, window_s, hop_s):
+            rows.append(extract_features(w, rec.fs, rec.geometry, rec.shaft_hz).values)
+            y.append(rec.label)
+            groups.append(rec.group)
+            names.append(rec.name)
+            sources.append(rec.source)
+    if not rows:
+        raise InputError("no windows: the dataset is empty")
+    return Dataset(X=np.vstack(rows), y=np.array(y), groups=np.array(groups), recordings=np.array(names),
+                   sources=np.array(sources))
+
+
+# --------------------------------------------------------------------------------------------------
+# The rig's randomised design
+
+
+@dataclass(frozen=True)
+class RigCase:
+    """One simulated recording of the design: parameters, defects, speed, and its label."""
+
+    name: str
+    label: str
+    params: RigParameters
+    defects: tuple[Defect, ...]
+    rpm: float
+    fs: float
+    duration_s: float
+    factors: dict
+
+    def simulate(self) -> Recording:
+        """Run the rig (sensor path on) and return channel 0 (the load direction) as a `Recording`."""
+        sim = simulate(self.params, self.defects, rpm=self.rpm, duration_s=self.duration_s, fs=self.fs,
+                       sensor=True)
+        return Recording(x=sim.accel_ms2[:, 0].copy(), fs=sim.fs, shaft_hz=self.rpm / 60.0,
+                         geometry=self.params.bearing, label=self.label, name=self.name, source="rig",
+                         condition=self.factors)
+
+
+#: Bearings of the design: the paper's, CWRU's drive and fan end, and two common sizes around them, so
+#: that a model learns orders and ratios rather than one bearing's frequencies.
+DESIGN_BEARINGS = ("kankar2011", "6205", "6203", "6206", "6305")
+
+
+def _log_uniform(rng: np.random.Generator, lo: float, hi: float) -> float:
+    return float(math.exp(rng.uniform(math.log(lo), math.log(hi))))
+
+
+def rig_design(n_cases: int, *, seed: int = 0, bearings: Sequence[str] = DESIGN_BEARINGS,
+               rpm_range: tuple[float, float] = (900.0, 3600.0), fs: float = 12_000.0,
+               duration_s: float = 2.0, secondary_fraction: float = 0.2) -> list[RigCase]:
+    """A randomised (Monte Carlo) design of rig recordings, balanced over the four labels.
+
+    Factors and their ranges (uniform, or log-uniform where a quantity spans decades):
+
+    ============================  =====================================  ======================================
+    factor                        range                                  why
+    ============================  =====================================  ======================================
+    bearing                       `DESIGN_BEARINGS`                      orders, not one bearing's Hz
+    speed                         ``rpm_range`` (uniform)                CWRU runs at 1730–1797 rpm
+    radial load                   2–200 N (log)                          from the paper's 6 N to a loaded shaft
+    radial clearance              0–20 µm                                C2 to C3 deep-groove clearances
+    damping                       500–3000 N·s/m (log)                   around the calibrated 1000
+    defect width                  0.3–2× the paper's (log)               0.007–0.021 in CWRU spalls ≈ 0.2–0.5 mm
+    defect depth (bump height)    0.05–3× the calibrated default (log)   from buried in noise to dominant
+    defect shape                  bump or pit (equal odds)               the paper's and a physical spall
+    secondary defect              ``secondary_fraction`` of faulty       another kind at ≤ 0.3× the depth
+    sensor resonance              1.5–5.5 kHz (log)                      housing modes below 6 kHz (ANALYSIS_FS)
+    resonance damping ratio       1–8 % (log)
+    sensor gain                   0.1–10 (log)                           units and gains differ by machine
+    sensor noise                  0.01–1 m/s² RMS × gain (log)           from a quiet lab to a noisy plant
+    ============================  =====================================  ======================================
+
+    The label is the primary defect's (a secondary defect is a much smaller one of another kind).
+    """
+    if n_cases < 4:
+        raise InputError("a rig design needs at least 4 cases (one per label)")
+    rng = np.random.default_rng(seed)
+    geoms = [lookup_bearing(b) for b in bearings]
+    kinds = [None, "outer", "inner", "ball"]
+    cases = []
+    for i in range(n_cases):
+        kind = kinds[i % 4]
+        g = geoms[int(rng.integers(len(geoms)))]
+        rpm = float(rng.uniform(*rpm_range))
+        gain = _log_uniform(rng, 0.1, 10.0)
+        sensor = SensorPath(
+            resonance_hz=_log_uniform(rng, 1500.0, 5500.0), damping_ratio=_log_uniform(rng, 0.01, 0.08),
+            gain=gain, noise_ms2_rms=gain * _log_uniform(rng, 0.01, 1.0), seed=int(rng.integers(2**31)),
+        )
+        params = RigParameters(
+            bearing=g, load_n=_log_uniform(rng, 2.0, 200.0), clearance_m=float(rng.uniform(0.0, 20e-6)),
+            damping_ns_per_m=_log_uniform(rng, 500.0, 3000.0), sensor=sensor,
+        )
+        defects: list[Defect] = []
+        factors = {"bearing": g.name, "rpm": rpm, "load_n": params.load_n, "clearance_m": params.clearance_m,
+                   "resonance_hz": sensor.resonance_hz, "gain": gain, "noise_ms2_rms": sensor.noise_ms2_rms}
+        if kind is not None:
+            defects.append(_random_defect(rng, kind, g, 1.0))
+            factors["defect"] = kind
+            factors["depth_m"] = defects[0].depth
+            factors["width_m"] = defects[0].width
+            if rng.uniform() < secondary_fraction:
+                other = [k for k in ("outer", "inner", "ball") if k != kind][int(rng.integers(2))]
+                defects.append(_random_defect(rng, other, g, 0.3 * rng.uniform(0.1, 1.0)))
+                factors["secondary"] = other
+        cases.append(RigCase(name=f"rig-{seed}-{i:04d}", label=RIG_LABEL[kind], params=params,
+                             defects=tuple(defects), rpm=rpm, fs=fs, duration_s=duration_s, factors=factors))
+    return cases
+
+
+def _random_defect(rng: np.random.Generator, kind: str, g: BearingGeometry, depth_scale: float) -> Defect:
+    shape = "bump" if rng.uniform() < 0.5 else "pit"
+    width = DEFAULT_WIDTH_M[kind] * _log_uniform(rng, 0.3, 2.0)
+    # A spall must stay well under the surface's half circumference (`Defect.angular_half_width`).
+    width = min(width, 0.2 * g.ball_diameter) if kind == "ball" else width
+    if shape == "bump":
+        depth = DEFAULT_BUMP_M[kind] * _log_uniform(rng, 0.05, 3.0) * depth_scale
+    else:
+        depth = 100e-6 * _log_uniform(rng, 0.1, 1.0) * max(depth_scale, 0.05)
+    return Defect(kind=kind, width_m=width, depth_m=depth, shape=shape,
+                  ball_index=int(rng.integers(g.balls)) if kind == "ball" else 0)
+
+
+def rig_recordings(cases: Sequence[RigCase], progress: Progress | None = None) -> list[Recording]:
+    """Simulate every case (one core; ~10–30 ms per simulated second with the compiled integrator)."""
+    out = []
+    for i, c in enumerate(cases):
+        if progress is not None and (i % 10 == 0 or i == len(cases) - 1):
+            progress(f"rig {i + 1}/{len(cases)}")
+        out.append(c.simulate())
+    return out
+
+
+# --------------------------------------------------------------------------------------------------
+# Evaluation
+
+
+def confusion_matrix(y_true: Sequence[str], y_pred: Sequence[str], labels: Sequence[str] = LABELS) -> np.ndarray:
+    """Counts, shape (n_labels, n_labels): row = true label, column = predicted, in ``labels`` order."""
+    idx = {lab: i for i, lab in enumerate(labels)}
+    m = np.zeros((len(labels), len(labels)), dtype=int)
+    for t, p in zip(y_true, y_pred):
+        if t in idx and p in idx:
+            m[idx[t], idx[p]] += 1
+    return m
+
+
+def macro_f1(y_true: Sequence[str], y_pred: Sequence[str], labels: Sequence[str] | None = None) -> float:
+    """Unweighted mean of the per-class F1 over the classes present in ``y_true`` (sklearn's macro-F1
+    restricted to true classes, so a test set without, say, healthy recordings is not penalised for it)."""
+    from sklearn.metrics import f1_score
+
+    present = sorted(set(y_true)) if labels is None else list(labels)
+    return float(f1_score(list(y_true), list(y_pred), labels=present, average="macro", zero_division=0))
+
+
+def recording_verdicts(proba: np.ndarray, classes: Sequence[str], recordings: np.ndarray) -> dict[str, dict]:
+    """Per recording: the class of the largest mean log-probability over its windows, and the mean probabilities."""
+    out = {}
+    logp = np.log(np.clip(proba, 1e-6, 1.0))
+    for name in dict.fromkeys(recordings):  # first-seen order
+        m = recordings == name
+        mean_logp = logp[m].mean(axis=0)
+        p = np.exp(mean_logp - mean_logp.max())
+        p /= p.sum()
+        out[str(name)] = {"predicted": str(classes[int(np.argmax(mean_logp))]),
+                          "probabilities": {str(c): float(v) for c, v in zip(classes, p)},
+                          "windows": int(m.sum())}
+    return out
+
+
+def evaluate(model, test: Dataset) -> dict:
+    """Window- and recording-level confusion matrices and macro-F1 of a fitted model on ``test``."""
+    proba = model.predict_proba(test.X)
+    classes = list(model.classes_)
+    y_win = np.array(classes)[np.argmax(proba, axis=1)]
+    verdicts = recording_verdicts(proba, classes, test.recordings)
+    truth = {str(r): str(test.y[test.recordings == r][0]) for r in verdicts}
+    y_rec_true = [truth[r] for r in verdicts]
+    y_rec_pred = [v["predicted"] for v in verdicts.values()]
+    return {
+        "labels": list(LABELS),
+        "windows": {"n": len(test), "confusion": confusion_matrix(test.y, y_win).tolist(),
+                    "macro_f1": macro_f1(test.y, y_win), "accuracy": float(np.mean(y_win == test.y))},
+        "recordings": {"n": len(verdicts), "confusion": confusion_matrix(y_rec_true, y_rec_pred).tolist(),
+                       "macro_f1": macro_f1(y_rec_true, y_rec_pred),
+                       "accuracy": float(np.mean(np.array(y_rec_true) == np.array(y_rec_pred))),
+                       "per_recording": {r: {"true": truth[r], **v} for r, v in verdicts.items()}},
+    }
+
+
+def cross_validate_by_group(make_model: Callable[[], object], data: Dataset, *,
+                            extra_train: Dataset | None = None, progress: Progress | None = None) -> dict:
+    """Leave-one-group-out: for each group of ``data``, fit on the other groups (plus ``extra_train``)
+    and predict that group's windows. Returns `evaluate`'s dict over the out-of-group predictions.
+
+    ``make_model()`` returns a fresh, unfitted estimator with ``fit(X, y, groups)``.
+    """
+    groups = list(dict.fromkeys(data.groups))
+    if len(groups) < 2:
+        raise InputError("cross-validation by group needs at least 2 groups")
+    proba_all = None
+    classes_ref = list(LABELS)
+    for i, g in enumerate(groups):
+        if progress is not None:
+            progress(f"fold {i + 1}/{len(groups)}: hold out {g}")
+        test_m = data.groups == g
+        train = data.subset(~test_m)
+        if extra_train is not None:
+            train = concat([train, extra_train])
+        model = make_model()
+        model.fit(train.X, train.y, train.groups)
+        p = model.predict_proba(data.X[test_m])
+        # Align columns with LABELS (a fold may miss a class, e.g. the only healthy file held out).
+        full = np.zeros((p.shape[0], len(classes_ref)))
+        for j, c in enumerate(model.classes_):
+            full[:, classes_ref.index(str(c))] = p[:, j]
+        if proba_all is None:
+            proba_all = np.zeros((len(data), len(classes_ref)))
+        proba_all[test_m] = full
+
+    class _Fixed:  # evaluate() on the stored out-of-group probabilities
+        classes_ = np.array(classes_ref)
+
+        def predict_proba(self, X):
+            return proba_all
+
+    return evaluate(_Fixed(), data)

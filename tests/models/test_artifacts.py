@@ -1,0 +1,130 @@
+"""Artifacts: round trip with identical probabilities, a model card that says what it is, and refusal of
+tampered, swapped, untrusted or out-of-version files."""
+from __future__ import annotations
+
+import json
+import zipfile
+
+import numpy as np
+import pytest
+import skops.io as sio
+
+from models.artifacts import (
+    DEFAULT_NAME,
+    SHIPPED_DIR,
+    TRUSTED_TYPES,
+    load_classifier,
+    read_card,
+    save_classifier,
+    sha256_of,
+)
+from models.classifiers import EnsembleClassifier
+from monitor.dsp.features import FEATURE_VERSION
+from simulator.errors import InputError
+
+
+@pytest.fixture(scope="module")
+def fitted():
+    rng = np.random.default_rng(0)
+    X = rng.normal(size=(120, 5))
+    y = np.array(["healthy", "outer_race", "ball"] * 40)
+    X[:, 0] += 2.0 * (y == "healthy")
+    X[:, 1] += 2.0 * (y == "ball")
+    groups = np.repeat(np.arange(12), 10)
+    grids = {"svm": {}, "mlp": {}, "forest": {}}
+    return EnsembleClassifier(grids=grids).fit(X, y, groups), X
+
+
+def test_round_trip(tmp_path, fitted):
+    model, X = fitted
+    before = model.predict_proba(X)
+    card_file = save_classifier(model, tmp_path / "m", data={"source": "toy"}, metrics={"f1": 0.9})
+    assert card_file.name == "m.card.json"
+    loaded, card = load_classifier(tmp_path / "m")
+    # Bit-identical: skops stores the arrays exactly (.npy), nothing is recomputed.
+    assert np.array_equal(loaded.predict_proba(X), before)
+    assert card["features"]["version"] == FEATURE_VERSION
+    assert card["model"]["kinds"] == ["svm", "mlp", "forest"]
+    assert card["data"] == {"source": "toy"} and card["metrics"] == {"f1": 0.9}
+    assert {"python", "numpy", "scikit-learn", "skops"} <= set(card["versions"])
+    assert card["sha256"] == sha256_of(tmp_path / "m.skops")
+    # Any of the pair's names finds it.
+    assert load_classifier(tmp_path / "m.skops")[1] == load_classifier(tmp_path / "m.card.json")[1]
+    # Training-only MLP state is not shipped.
+    assert not hasattr(loaded.members_[1].model_.calibrated_classifiers_[0].estimator[-1], "loss_curve_")
+
+
+def test_tampered_model_file_is_refused(tmp_path, fitted):
+    model, _ = fitted
+    save_classifier(model, tmp_path / "m", data={}, metrics={})
+    blob = bytearray((tmp_path / "m.skops").read_bytes())
+    blob[len(blob) // 2] ^= 0x01
+    (tmp_path / "m.skops").write_bytes(bytes(blob))
+    with pytest.raises(InputError, match="SHA-256"):
+        load_classifier(tmp_path / "m")
+
+
+class Payload:
+    """A type no artifact may contain (stands for anything an attacker would like constructed)."""
+
+    def __init__(self):
+        self.command = "rm -rf /"
+
+
+def test_untrusted_type_is_refused_even_with_a_matching_hash(tmp_path, fitted):
+    model, _ = fitted
+    save_classifier(model, tmp_path / "m", data={}, metrics={})
+    sio.dump({"model": Payload()}, tmp_path / "evil.skops", compression=zipfile.ZIP_DEFLATED)
+    card = json.loads((tmp_path / "m.card.json").read_text())
+    card["model_file"] = "evil.skops"
+    card["sha256"] = sha256_of(tmp_path / "evil.skops")  # the attacker also rewrote the card
+    (tmp_path / "m.card.json").write_text(json.dumps(card))
+    with pytest.raises(InputError, match="untrusted types .*Payload"):
+        load_classifier(tmp_path / "m")
+
+
+def test_other_refusals(tmp_path, fitted):
+    model, _ = fitted
+    with pytest.raises(InputError, match="no model card"):
+        load_classifier(tmp_path / "missing")
+    (tmp_path / "junk.card.json").write_text("{not json")
+    with pytest.raises(InputError, match="not valid JSON"):
+        load_classifier(tmp_path / "junk")
+    (tmp_path / "other.card.json").write_text(json.dumps({"format": "something-else"}))
+    with pytest.raises(InputError, match="not a bearing-monitor classifier card"):
+        load_classifier(tmp_path / "other")
+    save_classifier(model, tmp_path / "m", data={}, metrics={})
+    card = json.loads((tmp_path / "m.card.json").read_text())
+    card["features"]["version"] = "0"
+    (tmp_path / "m.card.json").write_text(json.dumps(card))
+    with pytest.raises(InputError, match="feature version '0'.*retrain"):
+        load_classifier(tmp_path / "m")
+    card["features"]["version"] = FEATURE_VERSION
+    card["model_file"] = "../elsewhere.skops"
+    (tmp_path / "m.card.json").write_text(json.dumps(card))
+    with pytest.raises(InputError, match="not a file name beside it"):
+        load_classifier(tmp_path / "m")
+    card["model_file"] = "gone.skops"
+    (tmp_path / "m.card.json").write_text(json.dumps(card))
+    with pytest.raises(InputError, match="not found beside it"):
+        load_classifier(tmp_path / "m")
+
+
+def test_trusted_list_is_explicit_and_minimal(tmp_path, fitted):
+    model, _ = fitted
+    save_classifier(model, tmp_path / "m", data={}, metrics={})
+    needed = set(sio.get_untrusted_types(file=tmp_path / "m.skops"))
+    # Everything the file needs beyond skops' defaults is on the list, and the list holds nothing the
+    # ensemble does not need (isotonic calibration would add nothing here: sigmoid is the default).
+    assert needed == set(TRUSTED_TYPES)
+
+
+def test_shipped_artifact_loads_and_is_small():
+    card_file = SHIPPED_DIR / f"{DEFAULT_NAME}.card.json"
+    if not card_file.exists():
+        pytest.skip("no shipped artifact yet")
+    card = read_card(card_file)
+    model, _ = load_classifier()
+    assert (SHIPPED_DIR / card["model_file"]).stat().st_size < 2_000_000
+    assert card["features"]["version"] == FEATURE_VERSION
+    assert sorted(model.classes_) == sorted(card["model"]["classes"])

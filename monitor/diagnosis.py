@@ -347,8 +347,10 @@ def diagnose_signal(
         versions[a.name] = a.version
     evidence = sorted((e for r in results for e in r.evidence if e.fault == fault), key=lambda e: -e.snr)
     f = ctx.freqs
+    best = max((e for r in results for e in r.evidence), key=lambda e: e.snr, default=None)
+    if best is not None:
+        prov["strongest_line"] = f"{best.name} {best.found_hz:.1f} Hz {best.snr_db:.1f} dB"
     if fault == "healthy":
-        best = max((e for r in results for e in r.evidence), key=lambda e: e.snr, default=None)
         reason = "no defect family stands out of the envelope noise floor" + (
             f" (strongest line {best.name} at {best.snr_db:.1f} dB)" if best else "")
         severity, sev_index = "none", 0.0

@@ -65,7 +65,9 @@ def run(args: argparse.Namespace) -> int:
         top = d.evidence[0] if d.evidence else None
         results.append({
             "file": row["file"], "label": label, "verdict": d.fault, "confidence": round(d.confidence, 3),
-            "deciding_line": f"{top.name} {top.found_hz:.1f} Hz {top.snr_db:.1f} dB" if top else d.reason,
+            "deciding_line": f"{top.name} {top.found_hz:.1f} Hz {top.snr_db:.1f} dB" if top else
+            "none above the floor" + (f" (strongest {d.provenance['strongest_line']})"
+                                      if "strongest_line" in d.provenance else ""),
             "correct": d.fault == label, "required": required(label, row.get("fault_size_in", "")),
         })
     n_ok = sum(r["correct"] for r in results)

@@ -41,6 +41,9 @@ def plot_predicted_vs_actual(surface, path) -> Path:
     r2 = f"R² = {surface.r2:.6g}" if surface.r2 is not None else ""
     ax.set_title(f"Predicted vs actual, {surface.response}  ({len(y)} runs{', ' + r2 if r2 else ''})", fontsize=10)
     ax.legend(loc="upper left", fontsize=8)
+    if surface.transform == "log10":
+        ax.set_xscale("log")
+        ax.set_yscale("log")
     ax.grid(alpha=0.3)
     out = Path(path)
     fig.savefig(out)
@@ -72,16 +75,16 @@ def plot_surface_pair(surface, x: str, y: str, path, hold: Mapping[str, float] |
     XX, YY = np.meshgrid(gx, gy)
     pts = {k: np.full(XX.size, v) for k, v in held.items()}
     pts[x], pts[y] = XX.ravel(), YY.ravel()
-    ZZ = surface.predict(pts).reshape(XX.shape)
+    ZZ = surface.predict_model_scale(pts).reshape(XX.shape)  # log10 surfaces are drawn on the log10 scale
     fig = _figure(11.0, 4.6)
     ax3 = fig.add_subplot(1, 2, 1, projection="3d")
     ax3.plot_surface(XX, YY, ZZ, cmap="viridis", linewidth=0, antialiased=True, alpha=0.9)
     ax3.set_xlabel(_axis_label(fx))
     ax3.set_ylabel(_axis_label(fy))
-    ax3.set_zlabel(surface.response, labelpad=10)
+    ax3.set_zlabel(surface.model_response, labelpad=10)
     ax2 = fig.add_subplot(1, 2, 2)
     cs = ax2.contourf(XX, YY, ZZ, levels=15, cmap="viridis")
-    fig.colorbar(cs, ax=ax2, label=surface.response)
+    fig.colorbar(cs, ax=ax2, label=surface.model_response)
     # Every fitted run projected on the plane (the held factors may differ from the runs' settings).
     ax2.scatter(surface.data[x], surface.data[y], s=40, color="white", edgecolor="black", zorder=3,
                 clip_on=False, label="runs (projected)")

@@ -195,6 +195,7 @@ class FittedSurface:
     hierarchical: bool = True
     backward_alpha: float | None = None
     anova_units: str = "coded"
+    transform: str = "none"               # "log10": the model is of log10(response)
     model_card: dict = field(default_factory=dict)
 
     # -- derived
@@ -213,8 +214,15 @@ class FittedSurface:
         return {n: (min(self.data[n]), max(self.data[n])) for n in self.model_factors}
 
     @property
+    def model_response(self) -> str:
+        """What the polynomial models: the response name, or log10(name)."""
+        return f"log10({self.response})" if self.transform == "log10" else self.response
+
+    @property
     def mean_response(self) -> float:
-        return float(np.mean(self.data[self.response]))
+        """Mean of the modelled quantity (log10 of the response if transformed)."""
+        y = np.asarray(self.data[self.response], dtype=float)
+        return float(np.mean(np.log10(y) if self.transform == "log10" else y))
 
     @property
     def std_dev(self) -> float | None:
@@ -236,18 +244,30 @@ class FittedSurface:
             coded[name] = self.factor_map[name].to_coded(v)
         return {k: np.broadcast_to(v, (n,)) for k, v in coded.items()}, n
 
-    def predict(self, points: Mapping[str, object]) -> np.ndarray:
-        """Predicted response at natural factor values; ``points``: name → scalar or (n,) array. Shape (n,)."""
+    def predict_model_scale(self, points: Mapping[str, object]) -> np.ndarray:
+        """The polynomial itself at natural factor values: the response, or log10 of it if transformed."""
         coded, _ = self._coded(points)
         X = model_matrix(self.terms, coded)
         b = np.array([self.coef_coded[t.name] for t in (INTERCEPT, *self.terms)])
         return X @ b
 
+    def predict(self, points: Mapping[str, object]) -> np.ndarray:
+        """Predicted response at natural factor values; ``points``: name → scalar or (n,) array. Shape (n,).
+
+        For a log10-transformed model this is 10^(polynomial): the median, not the mean, of the response.
+        """
+        return self.inverse_transform(self.predict_model_scale(points))
+
+    def inverse_transform(self, v):
+        return np.power(10.0, v) if self.transform == "log10" else v
+
     def predict_interval(self, points: Mapping[str, object], level: float = 0.95) -> dict:
         """Prediction with its standard error, confidence interval of the mean and prediction interval.
 
         se_mean = √(MSE·x₀ᵀ(XᵀX)⁻¹x₀) (Myers & Montgomery 2002, §2.7); intervals use Student's t on the
-        residual df. Entries are None when the model has no residual degree of freedom.
+        residual df. Entries are None when the model has no residual degree of freedom. With a log10
+        transform, ``se_mean`` is in log10 units and the intervals are transformed back (exact for a
+        monotone transform).
         """
         from scipy import stats
 
@@ -257,13 +277,15 @@ class FittedSurface:
         X = model_matrix(self.terms, coded)
         b = np.array([self.coef_coded[t.name] for t in (INTERCEPT, *self.terms)])
         mean = X @ b
-        out = {"prediction": mean, "se_mean": None, "ci": None, "pi": None, "level": level}
+        inv = self.inverse_transform
+        out = {"prediction": inv(mean), "se_mean": None, "ci": None, "pi": None, "level": level}
         if self.df_residual > 0:
             var_mean = self.mse * np.einsum("ij,jk,ik->i", X, self.xtx_inv, X)
             t = stats.t.ppf(0.5 + level / 2, self.df_residual)
             se = np.sqrt(var_mean)
             sp = np.sqrt(self.mse + var_mean)
-            out.update(se_mean=se, ci=(mean - t * se, mean + t * se), pi=(mean - t * sp, mean + t * sp))
+            out.update(se_mean=se, ci=(inv(mean - t * se), inv(mean + t * se)),
+                       pi=(inv(mean - t * sp), inv(mean + t * sp)))
         return out
 
     def outside_range(self, points: Mapping[str, object]) -> list[str]:
@@ -306,6 +328,7 @@ class FittedSurface:
             "anova": {k: {kk: clean(vv) for kk, vv in row.items()} for k, row in self.anova.items()},
             "anova_type": f"partial (type III) sums of squares, {self.anova_units} units",
             "anova_units": self.anova_units,
+            "transform": self.transform,
             "r2": clean(self.r2), "adj_r2": clean(self.adj_r2), "pred_r2": clean(self.pred_r2),
             "press": clean(self.press),
             "std_dev": clean(self.std_dev), "mean": self.mean_response,
@@ -349,6 +372,7 @@ class FittedSurface:
                 warnings=list(d.get("warnings", [])), eliminated=list(d.get("eliminated", [])),
                 requested_terms=tuple(d.get("requested_terms", ())), hierarchical=bool(d.get("hierarchical", True)),
                 backward_alpha=d.get("backward_alpha"), anova_units=str(d.get("anova_units", "coded")),
+                transform=_check_transform(str(d.get("transform", "none"))),
                 model_card=dict(d.get("model_card", {})),
             )
         except (KeyError, TypeError, ValueError) as exc:
@@ -365,6 +389,12 @@ class FittedSurface:
     def report(self) -> str:
         """The fit as a statistics package prints it: ANOVA, fit statistics, coefficients, equations, warnings."""
         return format_report(self)
+
+
+def _check_transform(transform: str) -> str:
+    if transform not in ("none", "log10"):
+        raise InputError(f"transform must be 'none' or 'log10', got {transform!r}")
+    return transform
 
 
 def load_surface(path) -> FittedSurface:
@@ -449,7 +479,7 @@ def _one_fit(coded, y, terms, order, design_factors, natural=None):
 
 def fit_surface(data: Mapping[str, object], response: str, terms: str | Sequence[str],
                 factors: Sequence[Factor] | None = None, *, backward_alpha: float | None = None,
-                hierarchical: bool = True, anova_units: str = "coded",
+                hierarchical: bool = True, anova_units: str = "coded", transform: str = "none",
                 data_source: str | None = None) -> FittedSurface:
     """Fit a response surface by least squares and compute its ANOVA.
 
@@ -469,6 +499,9 @@ def fit_surface(data: Mapping[str, object], response: str, terms: str | Sequence
         ``"natural"``: type III SS of the same model with the factors in natural units. These differ for
         terms contained in an interaction, because a natural-unit main effect is the slope at the other
         factors' natural zero (e.g. at 0 rpm); offered to compare with packages that do not code.
+    transform : ``"none"`` or ``"log10"``: fit log10(response) (responses > 0 spanning decades, such as
+        vibration amplitudes); ANOVA, R² and coefficients are then on the log10 scale, ``predict`` returns
+        10^(polynomial).
     data_source : text for the model card (e.g. the CSV path).
 
     Raises ``AliasError`` (an InputError) if the runs cannot estimate the terms, InputError on bad data.
@@ -481,7 +514,14 @@ def fit_surface(data: Mapping[str, object], response: str, terms: str | Sequence
     requested = tuple(t.name for t in terms_list)
     if response in order:
         raise InputError(f"{response!r} is both the response and a factor")
-    y = _numeric_column(data, response, None)
+    y_raw = _numeric_column(data, response, None)
+    _check_transform(transform)
+    if transform == "log10":
+        if np.any(y_raw <= 0):
+            raise InputError(f"a log10 transform needs a positive response; {response} has values ≤ 0")
+        y = np.log10(y_raw)
+    else:
+        y = y_raw
     n = len(y)
     if n < 2:
         raise InputError("need at least two runs")
@@ -591,7 +631,7 @@ def fit_surface(data: Mapping[str, object], response: str, terms: str | Sequence
     used = {f for t in current for f in t.factors}
     factor_objs = tuple([fmap[f] for f in order if f in used] + [fmap[f] for f in order if f not in used])
     data_out = {k: natural[k].tolist() for k in order}
-    data_out[response] = y.tolist()
+    data_out[response] = y_raw.tolist()
     surface = FittedSurface(
         response=response, factors=factor_objs, terms=tuple(current),
         coef_coded={nm: float(v) for nm, v in zip(names, b)}, coef_natural=coef_natural,
@@ -599,7 +639,7 @@ def fit_surface(data: Mapping[str, object], response: str, terms: str | Sequence
         pred_r2=fit["pred_r2"], press=fit["press"], n_runs=n, df_residual=dfe,
         mse=fit["mse"] if dfe > 0 else 0.0, xtx_inv=xtx, data=data_out, warnings=warnings,
         eliminated=eliminated, requested_terms=requested, hierarchical=hierarchical,
-        backward_alpha=backward_alpha, anova_units=anova_units,
+        backward_alpha=backward_alpha, anova_units=anova_units, transform=transform,
     )
     surface.model_card = model_card(surface, data_source=data_source)
     return surface
@@ -633,7 +673,8 @@ def model_card(surface: FittedSurface, *, data_source: str | None = None, design
                notes: str | None = None) -> dict:
     """The model card stored with an artifact: what it is, from what data, where it is valid, versions."""
     card = {
-        "model": f"second-order response surface of {surface.response!r}, least squares, coded units",
+        "model": f"polynomial response surface of {surface.model_response}, least squares, coded units",
+        "transform": surface.transform,
         "created_utc": datetime.now(timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ"),
         "design": design or "as in the data (runs listed under 'data')",
         "data_source": data_source or "in-memory data",
@@ -704,6 +745,8 @@ def format_report(s: FittedSurface) -> str:
     out.append("Factors (coded: low → −1, high → +1):")
     out += [f"  {f.describe()}" + ("" if f.name in s.model_factors else "  [not in the model]") for f in s.factors]
     out.append(f"Terms: {', '.join(t.name for t in s.terms)}")
+    if s.transform != "none":
+        out.append(f"Response transform: {s.transform} — ANOVA, R² and coefficients are for {s.model_response}")
     if s.eliminated:
         out.append("Backward elimination (α = {:g}{}): removed {}".format(
             s.backward_alpha, ", hierarchical" if s.hierarchical else "",
@@ -737,9 +780,9 @@ def format_report(s: FittedSurface) -> str:
     out.append("Equation in natural units" + (" (" + ", ".join(
         f"{f.name} in {f.units}" for f in s.factors if f.units and f.name in s.model_factors) + ")" if any(
         f.units for f in s.factors) else "") + ":")
-    out.append(equation_text(s.response, s.coef_natural))
+    out.append(equation_text(s.model_response, s.coef_natural))
     out.append("Equation in coded units:")
-    out.append(equation_text(s.response, s.coef_coded))
+    out.append(equation_text(s.model_response, s.coef_coded))
     if s.warnings:
         out.append("")
         out.append("Warnings:")

@@ -5,6 +5,7 @@
     rsm alias --design kankar2011 [--terms 2fi]          which terms a design can estimate
     rsm design ccd --factor A=0:1 --factor D=1000:5000:rpm [-o runs.csv]
     rsm plot M.json --out DIR [--hold D=3000]
+    rsm run-doe --design type-size-speed [-o table.csv] [--artifact rig_rsm.json]   the DOE on the virtual rig
 
 TABLE may be ``table4``: the paper's Table 4 shipped with the package (PAPER.md §4).
 """
@@ -38,6 +39,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     units.add_argument("--natural-anova", dest="anova_units", action="store_const", const="natural",
                        help="type III SS in natural units, for comparison with packages that do not code")
     f.set_defaults(anova_units="coded")
+    f.add_argument("--transform", choices=["none", "log10"], default="none",
+                   help="log10: model log10(response), for positive responses spanning decades")
     f.add_argument("--backward", type=float, default=None, metavar="ALPHA",
                    help="backward elimination: drop the least significant term while its p > ALPHA")
     f.add_argument("--no-hierarchy", action="store_true",
@@ -71,6 +74,34 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     d.add_argument("-o", "--output", default=None, metavar="RUNS.csv")
     d.add_argument("--json", action="store_true")
     d.set_defaults(func=run_design)
+
+    r = rs.add_parser("run-doe", help="run a design's trials on the virtual rig, tabulate responses, fit, ANOVA")
+    r.add_argument("--design", required=True, choices=["type-size-speed", "kankar2011", "full", "fractional", "ccd", "bbd"],
+                   help="type-size-speed: healthy + each defect type at --widths × --speeds (one defect at a "
+                        "time), fitted per type; others: a design over A, B, C (spalls) and D (rpm)")
+    r.add_argument("--widths", default="0.5,1,1.5,2", help="type-size-speed: spall widths, mm")
+    r.add_argument("--speeds", default="1000,2000,3000,4000,5000", help="type-size-speed: speeds, rpm")
+    r.add_argument("--factor", action="append", default=[], metavar="NAME=LOW:HIGH[:UNITS]",
+                   help="for full/fractional/ccd/bbd: A, B, C with units mm (width) or present, D in rpm")
+    r.add_argument("--generators", default=None)
+    r.add_argument("--levels", type=int, default=2)
+    r.add_argument("--alpha", default="face")
+    r.add_argument("--centre", type=int, default=None)
+    r.add_argument("--terms", default=None, help="model to fit for designs other than type-size-speed")
+    r.add_argument("--responses", default=None,
+                   help="comma-separated, of horizontal, vertical, env_bpfo, env_bpfi, env_2bsf (default all)")
+    r.add_argument("--transform", choices=["none", "log10"], default="log10")
+    r.add_argument("--replicates", type=int, default=1, help="runs per design point (differ by sensor noise)")
+    r.add_argument("--duration", type=float, default=1.0, help="simulated record per run, s")
+    r.add_argument("--fs", type=float, default=25600.0, help="sample rate, Hz")
+    r.add_argument("--no-sensor", action="store_true", help="rotor acceleration instead of the sensor path")
+    r.add_argument("--workers", type=int, default=None, help="processes (default: 2, both cores)")
+    r.add_argument("--cache", default=None, help="per-run cache directory ('' disables; default ~/.cache/...)")
+    r.add_argument("-o", "--output", default=None, metavar="TABLE.csv", help="write the DOE table")
+    r.add_argument("--artifact", default=None, metavar="BUNDLE.json",
+                   help="type-size-speed: write the fitted per-type surfaces with their model card")
+    r.add_argument("--json", action="store_true")
+    r.set_defaults(func=run_doe)
 
     pl = rs.add_parser("plot", help="PNG plots of a saved model")
     pl.add_argument("model", help="MODEL.json")
@@ -156,7 +187,7 @@ def run_fit(args: argparse.Namespace) -> int:
         factors.sort(key=lambda f: order.get(f.name, len(order)))
     surface = fit_table(args.table, args.response, args.terms, factors or None,
                         backward_alpha=args.backward, hierarchical=not args.no_hierarchy,
-                        anova_units=args.anova_units)
+                        anova_units=args.anova_units, transform=args.transform)
     paths = []
     if args.plot:
         from models.plots import plot_all
@@ -301,3 +332,102 @@ def run_plot(args: argparse.Namespace) -> int:
         for p in paths:
             print(f"wrote {p}")
     return 0
+
+
+def _floats(text: str, what: str) -> list[float]:
+    from simulator.errors import InputError
+
+    try:
+        return [float(x) for x in text.split(",") if x.strip()]
+    except ValueError:
+        raise InputError(f"{what}: expected comma-separated numbers, got {text!r}") from None
+
+
+def run_doe(args: argparse.Namespace) -> int:
+    import json as _json
+
+    from models import rigdoe
+    from models.rsm import fit_surface
+    from simulator.errors import InputError
+
+    responses = list(rigdoe.RESPONSES) if not args.responses else [x.strip() for x in args.responses.split(",") if x.strip()]
+    bad = [x for x in responses if x not in rigdoe.RESPONSES]
+    if bad:
+        raise InputError(f"unknown response(s) {bad}; choose from {', '.join(rigdoe.RESPONSES)}")
+    if args.design == "type-size-speed":
+        design = rigdoe.type_size_speed_design(_floats(args.widths, "--widths"), _floats(args.speeds, "--speeds"))
+    else:
+        if not args.terms:
+            raise InputError("give --terms for this design (e.g. --terms \"A,B,C,D,A*D,B*D,C*D\")")
+        design = _make_design(args)
+    n_total = design.n_runs * args.replicates
+    print(f"{design.name}: {design.description}; {n_total} simulations of {args.duration:g} s", file=sys.stderr)
+
+    def progress(done, total, label):
+        print(f"\r[{done}/{total}] {label[:60]:<60}", end="" if done < total else "\n", file=sys.stderr, flush=True)
+
+    sensor = not args.no_sensor
+    cache = args.cache
+    table = rigdoe.run_design_on_rig(design, duration_s=args.duration, fs=args.fs, sensor=sensor,
+                                     replicates=args.replicates, cache_dir=cache, workers=args.workers,
+                                     progress=progress)
+    if args.output:
+        try:
+            rigdoe.write_table(table, args.output)
+        except OSError as exc:
+            raise InputError(f"cannot write {args.output}: {exc.strerror or exc}") from None
+    if args.output:
+        from models.rsm import read_table
+
+        # Fit what was written, so the artifact is exactly reproducible from the table file.
+        table = read_table(args.output)
+    result = {"design": design.name, "description": design.description, "runs": n_total, "table": args.output}
+    if args.design == "type-size-speed":
+        from models.rigsurface import fit_bundle
+        from simulator.params import RigParameters
+
+        params = RigParameters()
+        conditions = {"fs": args.fs, "duration_s": args.duration, "sensor": sensor, "replicates": args.replicates,
+                      "envelope_band_hz": list(rigdoe.ENVELOPE_BAND_HZ[sensor]), "bearing": params.bearing.name,
+                      "rig_parameters": _json.loads(params.to_json()), "responses_version": rigdoe.RESPONSE_VERSION}
+        bundle = fit_bundle(table, responses, conditions=conditions, data_source=args.output or "in-memory DOE",
+                            design=design.description)
+        if args.artifact:
+            try:
+                with open(args.artifact, "w", encoding="utf-8") as fh:
+                    _json.dump(bundle, fh, indent=1)
+                    fh.write("\n")
+            except OSError as exc:
+                raise InputError(f"cannot write {args.artifact}: {exc.strerror or exc}") from None
+        summary = bundle["model_card"]["anova_summary"]
+        result.update(artifact=args.artifact, summary=summary)
+        if args.json:
+            print_json(result)
+            return 0
+        rows = [(h, r, v["n_runs"], f"{v['r2']:.4f}", f"{v['adj_r2']:.4f}",
+                 "—" if v["pred_r2"] is None else f"{v['pred_r2']:.4f}", f"{v['sd_log10']:.3f}",
+                 f"{v['model_F']:.1f}", "—" if v["lack_of_fit_p"] is None else f"{v['lack_of_fit_p']:.2g}")
+                for h, per in summary.items() for r, v in per.items()]
+        print(f"{design.description}")
+        print("per-type log10 surfaces: healthy " + "D, D^2" + "; defects S, D, S*D, S^2, D^2 (S spall width mm)")
+        print(table_fmt(rows))
+        for p in (args.output, args.artifact):
+            if p:
+                print(f"wrote {p}")
+        return 0
+    fits = {r: fit_surface(table, r, args.terms, list(design.factors), transform=args.transform,
+                           data_source=args.output or "in-memory DOE") for r in responses}
+    if args.json:
+        result["fits"] = {r: s.to_dict() for r, s in fits.items()}
+        print_json(result)
+        return 0
+    for r, s in fits.items():
+        print(s.report())
+        print()
+    if args.output:
+        print(f"wrote {args.output}")
+    return 0
+
+
+def table_fmt(rows):
+    return table(rows, ["hypothesis", "response", "runs", "R²", "adj R²", "pred R²", "sd log10", "model F", "LOF p"])

@@ -89,3 +89,17 @@ def test_backward_option(capsys):
                        "A,B,C,D,A*D,B*D,C*D", "--backward", "0.05", "--json")
     d = json.loads(out)
     assert code == 0 and any("backward elimination not possible" in w for w in d["warnings"])
+
+
+def test_run_doe_on_the_rig(capsys, tmp_path):
+    table = tmp_path / "rig.csv"
+    code, out, err = run(capsys, "rsm", "run-doe", "--design", "kankar2011", "--terms", "A,B,C,D,B*D,C*D",
+                         "--responses", "horizontal,vertical", "--duration", "0.2", "--workers", "1",
+                         "--cache", str(tmp_path / "cache"), "-o", str(table), "--json")
+    assert code == 0, err
+    d = json.loads(out)
+    assert set(d["fits"]) == {"horizontal", "vertical"}
+    assert d["fits"]["vertical"]["anova"]["Residual"]["df"] == 1 and "[8/8]" in err  # progress on stderr
+    assert table.read_text().splitlines()[0].startswith("run,A,B,C,D,horizontal")
+    code, _, err = run(capsys, "rsm", "run-doe", "--design", "kankar2011", "--duration", "0.2")
+    assert code == 2 and "--terms" in err

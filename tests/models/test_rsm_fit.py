@@ -244,3 +244,21 @@ def test_predict_needs_every_model_factor():
     s = fit_table("table4", "horizontal", "A,B,D,A*D,B*D")
     with pytest.raises(InputError, match="missing D"):
         s.predict({"A": 1, "B": 0})
+
+
+def test_log10_transform():
+    fs = [Factor("x", 0, 4)]
+    x = np.linspace(0, 4, 9)
+    y = 10 ** (0.5 - 0.3 * x + 0.05 * x ** 2) * (1 + 0.01 * np.cos(7 * x))  # decades, small wiggle
+    s = fit_surface({"x": x, "y": y}, "y", "x,x^2", fs, transform="log10")
+    b = np.polyfit(x, np.log10(y), 2)  # independent: numpy's polynomial fit of log10(y)
+    assert s.coef_natural["x^2"] == pytest.approx(b[0], rel=1e-9)
+    assert s.coef_natural["x"] == pytest.approx(b[1], rel=1e-9)
+    assert s.coef_natural["Intercept"] == pytest.approx(b[2], rel=1e-9)
+    assert np.allclose(s.predict({"x": x}), 10 ** np.polyval(b, x), rtol=1e-9)
+    r = s.predict_interval({"x": [1.0]})
+    assert r["ci"][0][0] < r["prediction"][0] < r["ci"][1][0]
+    t = FittedSurface.from_dict(json.loads(s.to_json()))
+    assert t.transform == "log10" and np.allclose(t.predict({"x": x}), s.predict({"x": x}))
+    with pytest.raises(InputError, match="positive"):
+        fit_surface({"x": x, "y": y - y.max()}, "y", "x", fs, transform="log10")

@@ -1,0 +1,132 @@
+"""The DOE on the virtual rig, the shipped per-type surfaces, and their evidence for a diagnosis.
+
+Analytic truth for the responses (a tone's RMS at its bin, an AM tone's squared-envelope line), the cache,
+the shipped artifact against a refit of the shipped table and against fresh rig runs, and the separation the
+issue asks for: healthy vs outer-race spall at 5000 rpm, where BPFO equals the healthy VC line.
+"""
+import json
+import math
+
+import numpy as np
+import pytest
+
+from models import rigdoe
+from models.doe import kankar2011_design
+from models.rigsurface import SHIPPED, fit_bundle, load_bundle, rsm_evidence
+from models.rsm import PACKAGED_TABLES, read_table
+from simulator.defects import Defect
+from simulator.kinematics import defect_frequencies
+from simulator.params import RigParameters, SensorPath
+from simulator.rig import simulate
+
+FS = 25600.0
+SHIPPED_TABLE = PACKAGED_TABLES["table4"].with_name("rig_doe.csv")
+
+
+def test_peak_response_is_the_rms_of_a_tone():
+    t = np.arange(int(FS)) / FS                      # 1 s: 1 Hz bins, 300 Hz exactly on a bin
+    x = np.column_stack([0.01 * np.sin(2 * np.pi * 120 * t), 0.2 * np.sin(2 * np.pi * 300 * t)])
+    r = rigdoe.measure_responses(x, FS, 3000, RigParameters().bearing, sensor=True)
+    assert r["horizontal"] == pytest.approx(0.2 / math.sqrt(2), rel=1e-9)  # on-bin Hann: exact
+    assert r["vertical"] == pytest.approx(0.01 / math.sqrt(2), rel=1e-9)
+
+
+def test_envelope_line_of_an_am_tone():
+    g = RigParameters().bearing
+    bpfo_per_hz = defect_frequencies(g, 1.0).bpfo
+    rpm = 60 * 250.0 / bpfo_per_hz                   # BPFO = 250 Hz, on a bin of the 1 s record
+    t = np.arange(int(FS)) / FS
+    a, m = 0.5, 0.3
+    x = a * (1 + m * np.cos(2 * np.pi * 250 * t)) * np.cos(2 * np.pi * 4000 * t)  # carrier in the band
+    r = rigdoe.measure_responses(np.column_stack([x, x]), FS, rpm, g, sensor=True)
+    # |x_a|² = a²(1 + m cos)², its line at fm has peak amplitude 2·m·a²
+    assert r["env_bpfo"] == pytest.approx(2 * m * a * a, rel=1e-6)
+    assert r["env_bpfi"] < 1e-6 * r["env_bpfo"]
+
+
+def test_run_design_on_rig_caches(tmp_path, monkeypatch):
+    d = kankar2011_design()
+    tab = rigdoe.run_design_on_rig(d, duration_s=0.2, cache_dir=tmp_path, workers=1)
+    assert list(tab["D"]) == [1000] * 4 + [5000] * 4 and len(tab["horizontal"]) == 8
+    for r in rigdoe.RESPONSES:
+        assert np.all(tab[r] > 0)
+    assert len(list(tmp_path.glob("*.json"))) == 8
+
+    def boom(job):
+        raise AssertionError("simulated although cached")
+
+    monkeypatch.setattr(rigdoe, "_simulate_one", boom)
+    again = rigdoe.run_design_on_rig(d, duration_s=0.2, cache_dir=tmp_path, workers=1)
+    for r in rigdoe.RESPONSES:
+        assert np.array_equal(again[r], tab[r])
+    with pytest.raises(AssertionError):  # a different record length is a different run: not cached
+        rigdoe.run_design_on_rig(d, duration_s=0.3, cache_dir=tmp_path, workers=1)
+
+
+def test_shipped_bundle_is_the_fit_of_the_shipped_table():
+    shipped = json.loads(SHIPPED.read_text())
+    table = read_table(SHIPPED_TABLE)
+    refit = fit_bundle(table, shipped["responses"], conditions=shipped["conditions"])
+    for h in shipped["hypotheses"]:
+        for r in shipped["responses"]:
+            a, b = shipped["surfaces"][h][r]["coefficients_coded"], refit["surfaces"][h][r]["coefficients_coded"]
+            assert a.keys() == b.keys()
+            for k in a:
+                assert a[k] == pytest.approx(b[k], rel=1e-9, abs=1e-12)
+    card = shipped["model_card"]
+    assert {"design", "terms", "factor_ranges", "anova_summary", "package_versions", "conditions"} <= set(card)
+
+
+@pytest.mark.parametrize("run", [1, 2 * 52 + 1, 2 * 60 + 2])  # healthy 1000 rpm; outer 0.5 mm and ball 2 mm at 5000
+def test_shipped_table_matches_the_rig(run):
+    # If this fails the rig changed: regenerate with
+    #   bearing-monitor rsm run-doe --design type-size-speed --replicates 2 -o models/data/rig_doe.csv \
+    #       --artifact models/data/rig_rsm.json
+    t = read_table(SHIPPED_TABLE)
+    i = run - 1
+    rep = int(t["replicate"][i]) - 1
+    defects = tuple(Defect(kind=k, width_m=t[c][i] * 1e-3) for c, k in rigdoe.KINDS.items() if t[c][i] > 0)
+    p = RigParameters(sensor=SensorPath(seed=rep))
+    sim = simulate(p, defects, rpm=float(t["D"][i]), duration_s=1.0, fs=FS, sensor=True)
+    got = rigdoe.measure_responses(sim.accel_g, FS, float(t["D"][i]), p.bearing, sensor=True)
+    for r in rigdoe.RESPONSES:
+        # the table stores 9 significant figures
+        assert got[r] == pytest.approx(t[r][i], rel=1e-7), (r, got[r], t[r][i])
+
+
+def _window(defects, rpm, seed=11):
+    p = RigParameters(sensor=SensorPath(seed=seed))  # a noise realisation none of the DOE runs used
+    sim = simulate(p, defects, rpm=rpm, duration_s=1.0, fs=FS, sensor=True)
+    return rigdoe.measure_responses(sim.accel_g, FS, rpm, p.bearing, sensor=True)
+
+
+def test_rsm_evidence_separates_healthy_from_outer_race_at_5000_rpm():
+    b = load_bundle()
+    healthy = rsm_evidence(b, _window((), 5000), rpm=5000, fs=FS, sensor=True)
+    # 1.25 mm: a width between the design's levels
+    outer = rsm_evidence(b, _window((Defect(kind="outer", width_m=1.25e-3),), 5000), rpm=5000, fs=FS, sensor=True)
+    assert healthy["applicable"] and outer["applicable"]
+    assert healthy["best"] == "healthy" and outer["best"] == "outer_race"
+    # Decisive, not marginal: the runner-up's χ² is over 50 times the winner's (measured ~180× and ~340×)
+    for e in (healthy, outer):
+        chis = sorted(v["chi2"] for v in e["hypotheses"].values())
+        assert chis[1] > 50 * max(chis[0], 1.0)
+    assert healthy["hypotheses"]["healthy"]["support"] > 0.99
+
+
+def test_rsm_evidence_other_types_off_design():
+    b = load_bundle()
+    e = rsm_evidence(b, _window((Defect(kind="inner", width_m=1.25e-3),), 3500), rpm=3500)
+    assert e["best"] == "inner_race"
+    e = rsm_evidence(b, _window((Defect(kind="ball", width_m=1.75e-3),), 2500), rpm=2500)
+    assert e["best"] == "ball"
+
+
+def test_rsm_evidence_says_when_it_does_not_apply():
+    b = load_bundle()
+    m = {r: 0.1 for r in rigdoe.RESPONSES}
+    e = rsm_evidence(b, m, rpm=6000, fs=8000, sensor=False, bearing="6205")
+    assert not e["applicable"] and e["best"] is None
+    text = " ".join(e["reasons"])
+    assert "6000 rpm is outside" in text and "sample rate" in text and "sensor" in text and "6205" in text
+    assert not rsm_evidence(b, {"horizontal": -1.0}, rpm=3000)["applicable"]

@@ -1,5 +1,6 @@
 """diagnose_signal: synthetic faults with known answers, sensor problems, the fusion hook, purity."""
 import json
+import re
 
 import numpy as np
 import pytest
@@ -40,10 +41,12 @@ def test_synthetic_faults_are_recognised(fault, rate, am):
     assert d.fault == fault, d.reason
     assert d.confidence > 0.9
     assert d.deciding_line and d.evidence[0].fault == fault
-    top = d.evidence[0]
-    # The deciding line is a member of the family within the 3 % slip tolerance.
-    h = int(top.name.split("*")[1].rstrip("+-frtf").rstrip("-+")[:1])
-    assert abs(top.found_hz / (h * rate) - 1) < 0.03 or "fr" in top.name or "ftf" in top.name
+    # Every harmonic in the evidence lies within the 3 % slip tolerance of h × the kinematic rate.
+    harmonics = [e for e in d.evidence if re.fullmatch(r"\w+\*\d+", e.name)]
+    assert harmonics
+    for e in harmonics:
+        h = int(e.name.split("*")[1])
+        assert abs(e.found_hz / (h * rate) - 1) < 0.03, e
     assert d.severity in ("low", "medium", "high") and d.severity_index > 0
 
 
@@ -114,12 +117,13 @@ def test_fusion_hook_combines_assessors():
     fused = diagnose_signal(x, FS, G, FR, assessors=[VetoBall()])
     assert alone.fault == "outer_race"
     assert fused.model_versions["test-classifier"] == "0.1"
-    # Log-odds add: +50 nats for ball outweighs the envelope's outer-race evidence on this signal only
-    # if that evidence is < 50 nats; the probabilities must reflect the sum either way.
-    env = alone.provenance["assessor_notes"]["envelope"]
     assert set(fused.probabilities) == {"healthy", "outer_race", "inner_race", "ball", "cage"}
-    assert fused.probabilities["ball"] > alone.probabilities["ball"]
-    assert abs(sum(fused.probabilities.values()) - 1) < 1e-9 and env["outer_race"]["gated"]
+    assert abs(sum(fused.probabilities.values()) - 1) < 1e-9
+    # Log-odds add: the fused ball/outer odds are the envelope's odds times e^50.
+    ratio_alone = alone.probabilities["ball"] / alone.probabilities["outer_race"]
+    ratio_fused = fused.probabilities["ball"] / fused.probabilities["outer_race"]
+    assert np.log(ratio_fused) - np.log(ratio_alone) == pytest.approx(50.0, abs=1e-6)
+    assert fused.fault == ("ball" if ratio_fused > 1 else "outer_race")
 
 
 def test_json_round_trip():

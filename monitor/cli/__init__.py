@@ -23,6 +23,11 @@ COMMAND_MODULES = [
     "monitor.cli.diagnose",
     "monitor.cli.validate",
     "monitor.cli.demo",
+    "monitor.cli.run",
+    "monitor.cli.rig",
+    "monitor.cli.alerts",
+    "monitor.cli.replay",
+    "monitor.cli.status",
 ]
 
 

@@ -1,0 +1,559 @@
+"""The gateway daemon: ingest → record → window → analyse → alert → publish (DESIGN.md "Data flow").
+
+Threads and queues (issue 6: ingest never waits for analysis):
+
+* **ingest** (one thread): `Transport.recv` → validate the wire header (a malformed frame is counted and
+  dropped) → sequence/fs checks → `Recorder.write_raw` (the very bytes received) → per-key window buffer.
+  A full window goes into a bounded analysis queue with ``put_nowait``; when the queue is full the window
+  is dropped and counted (``windows_dropped``), never waited for.
+* **analysis** (``limits.analysis_workers`` threads): the injected ``analyse(samples, fs, geometry,
+  shaft_hz, provenance=...)`` (default `monitor.diagnosis.diagnose_signal`) → diagnosis JSON published on
+  ``.../diagnosis`` and recorded → the bearing's alert state machine → `Alert` published on ``.../alert``.
+* zenoh services on the publishing session: ``.../status`` and ``.../alerts`` queryables, ``.../alive``
+  liveliness token.
+
+Failures: start-up validates everything (config, recorder directory) and fails fast; at run time a
+transport that fails to open or dies is retried with exponential back-off (0.5 s → 30 s), the daemon
+reports itself ``degraded`` and logs only on transitions (first failure, recovery), as Home Assistant's
+update coordinator does. SIGTERM/SIGINT: stop within a second, finish the MCAP segment, close sessions.
+
+Each raw key is one channel; the alert state machine of a bearing is driven by its first axis (other axes
+are diagnosed, published and recorded too).
+"""
+from __future__ import annotations
+
+import json
+import logging
+import queue
+import threading
+import time
+from dataclasses import dataclass, field
+from typing import Any, Callable
+
+import numpy as np
+
+from monitor import keys, wire
+from monitor.alerts import Alert, AlertEngine, iso_time, verdict_from_diagnosis
+from monitor.config import BearingSection, GatewayConfig
+from monitor.transports import Transport, TransportError, make_transport
+from simulator.errors import BearingMonitorError
+
+log = logging.getLogger("bearing_monitor.daemon")
+
+Analyse = Callable[..., Any]
+_STOP = object()
+
+
+def default_analyse(samples, fs, geometry, shaft_hz, *, provenance=None):
+    """The analysis of DESIGN.md: `monitor.diagnosis.diagnose_signal` (imported on first use)."""
+    from monitor.diagnosis import diagnose_signal
+
+    return diagnose_signal(samples, fs, geometry, shaft_hz, provenance=provenance)
+
+
+class WindowBuffer:
+    """Consecutive samples of one channel cut into windows of ``length`` samples every ``hop`` samples.
+
+    Preallocated: a block is copied in once, and the kept overlap is moved once per window (not per block),
+    so the cost per sample is O(1) whatever the window length. A time discontinuity (a lost block, a
+    restarted sensor) restarts the buffer: windows never straddle a gap.
+    """
+
+    def __init__(self, length: int, hop: int) -> None:
+        if not 0 < hop <= length:
+            raise ValueError(f"need 0 < hop <= length, got hop={hop} length={length}")
+        self.length, self.hop = length, hop
+        self.buf = np.empty(2 * length)
+        self.fill = 0
+        self.t0_ns: int | None = None
+        self.next_t_ns: int | None = None
+        self.fs: float | None = None
+
+    def reset(self) -> None:
+        self.fill = 0
+        self.t0_ns = self.next_t_ns = None
+
+    def push(self, x: np.ndarray, t0_ns: int, fs: float) -> list[tuple[np.ndarray, int]]:
+        """Append a block; return the completed windows as (samples copy, t0_ns of the window)."""
+        # A jump of more than half a sample from where the previous block ended is a discontinuity.
+        if self.fs != fs or (self.next_t_ns is not None and abs(t0_ns - self.next_t_ns) > 0.5e9 / fs):
+            self.reset()
+            self.fs = fs
+        if self.t0_ns is None:
+            self.t0_ns = t0_ns
+        n = x.shape[0]
+        if self.fill + n > self.buf.shape[0]:
+            grown = np.empty(self.fill + n + self.length)
+            grown[: self.fill] = self.buf[: self.fill]
+            self.buf = grown
+        self.buf[self.fill: self.fill + n] = x
+        self.fill += n
+        self.next_t_ns = t0_ns + round(n * 1e9 / fs)
+        out = []
+        while self.fill >= self.length:
+            out.append((self.buf[: self.length].copy(), self.t0_ns))
+            keep = self.fill - self.hop
+            self.buf[:keep] = self.buf[self.hop: self.fill]
+            self.fill = keep
+            self.t0_ns += round(self.hop * 1e9 / fs)
+        return out
+
+
+@dataclass
+class ChannelStats:
+    bearing: str
+    blocks: int = 0
+    gaps: int = 0
+    out_of_order: int = 0
+    rejected: int = 0
+    last_seq: int | None = None
+    fs: float | None = None
+    windows: int = 0
+
+
+@dataclass
+class Window:
+    key: str
+    bearing: BearingSection
+    axis: str
+    samples: np.ndarray
+    fs: float
+    t0_ns: int
+    enqueued: float = field(default_factory=time.monotonic)
+
+    @property
+    def t_end_ns(self) -> int:
+        return self.t0_ns + round(self.samples.shape[0] * 1e9 / self.fs)
+
+
+class Daemon:
+    """One gateway's monitoring service.
+
+    Parameters
+    ----------
+    config : GatewayConfig
+    analyse : callable, optional
+        ``analyse(samples, fs, geometry, shaft_hz, provenance=dict) -> Diagnosis`` (any object with
+        ``fault``, ``confidence``, ``severity``, ``evidence`` and ``model_dump(mode="json")``).
+    on_event : callable, optional
+        ``on_event(kind, message_dict)`` for every diagnosis (``"diagnosis"``) and alert (``"alert"``),
+        called from an analysis thread; the CLI prints them.
+    on_raw : callable, optional
+        ``on_raw(key, payload)`` for every accepted raw block (``replay --publish`` republishes them).
+    backpressure : bool
+        Wait for room in the analysis queue instead of dropping windows (replay only: live ingest never
+        waits).
+    """
+
+    def __init__(self, config: GatewayConfig, *, analyse: Analyse | None = None,
+                 on_event: Callable[[str, dict], None] | None = None,
+                 on_raw: Callable[[str, bytes], None] | None = None, backpressure: bool = False) -> None:
+        self.config = config
+        self.on_raw = on_raw
+        # Replay has no network thread to protect: it may wait for analysis instead of dropping windows.
+        self.backpressure = backpressure
+        self.finished = threading.Event()
+        self.analyse = analyse or default_analyse
+        self.on_event = on_event
+        self.site = config.gateway.site
+        self.started = time.monotonic()
+        self.state = "starting"
+        self._stop = threading.Event()
+        self._queue: queue.Queue = queue.Queue(config.limits.analysis_queue_windows)
+        self._threads: list[threading.Thread] = []
+        self._pub_lock = threading.Lock()
+        self.engine = AlertEngine(config.alerting)
+        self.by_key = config.raw_keys()
+        self.channels = {k: ChannelStats(b.id) for k, b in self.by_key.items()}
+        self.primary = {b.raw_keys(self.site)[0] for b in config.bearings}
+        w = config.windows
+        self._buffers: dict[str, WindowBuffer] = {}
+        self._window_spec = (w.length_s, w.hop_s)
+        self._tacho: dict[str, tuple[np.ndarray, float]] = {}
+        self._tacho_keys = {b.speed.tacho_key: b for b in config.bearings if b.speed.source == "tacho"}
+        self.counters = {"messages": 0, "malformed": 0, "unknown_keys": 0, "windows_analysed": 0,
+                         "windows_dropped": 0, "analysis_errors": 0, "publish_errors": 0, "alerts": 0,
+                         "transport_failures": 0}
+        self.last_diagnosis: dict[str, dict] = {}
+        self.last_error: str = ""
+        self.transport: Transport | None = None
+        self.publisher: Transport | None = None
+        self._own_publisher = False
+        self.recorder = None
+        self._transport_generation = 0
+        for b in config.bearings:
+            self.engine.machine(keys.bearing_prefix(self.site, b.machine, b.id), bearing=b.id, machine=b.machine,
+                                site=self.site)
+
+    # ------------------------------------------------------------------ lifecycle
+    def start(self) -> "Daemon":
+        """Open the recorder (fail fast), start the threads; the transport opens (and re-opens) in ingest."""
+        cfg = self.config
+        if cfg.recording.enabled:
+            from monitor.recording import Recorder
+
+            r = cfg.recording
+            self.recorder = Recorder(
+                r.directory, metadata=cfg.recording_metadata(), prefix=r.prefix,
+                segment_max_bytes=int(r.segment_max_mb * 1e6), segment_max_age_s=r.segment_max_age_s,
+                retention_max_bytes=int(r.retention_max_mb * 1e6) if r.retention_max_mb else None,
+                flush_interval_s=r.flush_interval_s, compression=r.compression)
+            for path in self.recorder.stats.salvaged:
+                log.warning("salvaged an interrupted recording: %s", path)
+        self._threads.append(threading.Thread(target=self._ingest_loop, name="ingest", daemon=True))
+        for i in range(cfg.limits.analysis_workers):
+            self._threads.append(threading.Thread(target=self._analysis_loop, name=f"analysis-{i}", daemon=True))
+        for t in self._threads:
+            t.start()
+        return self
+
+    def wait_ready(self, timeout: float = 10.0) -> bool:
+        """Wait until the ingest transport is open (True) or ``timeout`` passes."""
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline and not self._stop.is_set():
+            if self.state == "running":
+                return True
+            time.sleep(0.01)
+        return self.state == "running"
+
+    def drain(self, timeout: float = 60.0) -> bool:
+        """Wait until every queued window has been analysed (replay); True if it emptied in time."""
+        deadline = time.monotonic() + timeout
+        while self._queue.unfinished_tasks and time.monotonic() < deadline:
+            time.sleep(0.01)
+        return not self._queue.unfinished_tasks
+
+    def stop(self, timeout: float = 1.0) -> None:
+        """Stop ingest and analysis, finish the recording, close the sessions (idempotent)."""
+        if self._stop.is_set():
+            return
+        self._stop.set()
+        for _ in range(self.config.limits.analysis_workers):
+            try:
+                self._queue.put_nowait(_STOP)
+            except queue.Full:
+                pass
+        deadline = time.monotonic() + timeout
+        for t in self._threads:
+            t.join(max(0.0, deadline - time.monotonic()))
+        self.state = "stopped"
+        if self.recorder is not None:
+            self.recorder.close()
+        self._close_transports()
+
+    def _close_transports(self) -> None:
+        with self._pub_lock:
+            if self._own_publisher and self.publisher is not None:
+                self.publisher.shutdown()
+            self.publisher = None
+            self._own_publisher = False
+        if self.transport is not None:
+            self.transport.shutdown()
+            self.transport = None
+
+    # ------------------------------------------------------------------ transports
+    def _open_transports(self) -> None:
+        cfg = self.config
+        t = make_transport(cfg.transport.kind, cfg.transport_options())
+        try:
+            for key in self.by_key:
+                t.subscribe(key)
+            for key in self._tacho_keys:
+                t.subscribe(key)
+            pub, own = t, False
+            if cfg.transport.kind not in ("zenoh", "virtual"):
+                pub, own = (make_transport("zenoh", cfg.transport.publish), True) if cfg.transport.publish else (None, False)
+            elif cfg.transport.publish:
+                pub, own = make_transport("zenoh", cfg.transport.publish), True
+        except BaseException:
+            t.shutdown()
+            raise
+        self.transport = t
+        with self._pub_lock:
+            self.publisher, self._own_publisher = pub, own
+        if pub is not None and hasattr(pub, "declare_queryable"):
+            pub.declare_queryable(keys.status_key(self.site, cfg.gateway.id), lambda: json.dumps(self.status()).encode())
+            pub.declare_queryable(keys.alerts_state_key(self.site, cfg.gateway.id), self._alerts_state)
+            pub.declare_token(keys.alive_key(self.site, cfg.gateway.id))
+
+    def _alerts_state(self) -> bytes:
+        return json.dumps([s.model_dump(mode="json") for s in self.engine.snapshot()]).encode()
+
+    def _ingest_loop(self) -> None:
+        backoff = 0.5
+        while not self._stop.is_set():
+            try:
+                self._open_transports()
+            except (TransportError, BearingMonitorError, OSError) as exc:
+                self.counters["transport_failures"] += 1
+                if self.state != "degraded":
+                    log.error("transport %s unavailable: %s (retrying with back-off)", self.config.transport.kind, exc)
+                self.state, self.last_error = "degraded", str(exc)
+                self._stop.wait(backoff)
+                backoff = min(backoff * 2, 30.0)
+                continue
+            if self.state == "degraded":
+                log.warning("transport %s recovered", self.config.transport.kind)
+            self.state, backoff = "running", 0.5
+            try:
+                self._pump()
+                return
+            except TransportError as exc:
+                if self._stop.is_set():
+                    return
+                self.counters["transport_failures"] += 1
+                log.error("transport %s failed: %s (reconnecting)", self.config.transport.kind, exc)
+                self.state, self.last_error = "degraded", str(exc)
+                self._close_transports()
+                for b in self._buffers.values():
+                    b.reset()
+
+    def _pump(self) -> None:
+        t = self.transport
+        while not self._stop.is_set():
+            msg = t.recv(timeout=0.1)
+            if msg is None:
+                if getattr(t, "finished", False):  # an MCAP replay that ran out
+                    log.info("replay finished")
+                    self.finished.set()
+                    self._stop.wait()
+                    return
+                continue
+            self.handle(msg.key, msg.payload)
+
+    # ------------------------------------------------------------------ ingest
+    def handle(self, key: str, payload: bytes) -> None:
+        """Ingest one raw-block message (public so tests and replay can feed the daemon directly)."""
+        self.counters["messages"] += 1
+        try:
+            header = wire.decode_header(payload)
+        except wire.WireError as exc:
+            self.counters["malformed"] += 1
+            if self.counters["malformed"] == 1:
+                log.warning("dropping malformed frame on %s: %s", key, exc)
+            return
+        if key in self._tacho_keys:
+            self._push_tacho(key, payload, header)
+            return
+        bearing = self.by_key.get(key)
+        if bearing is None:
+            self.counters["unknown_keys"] += 1
+            return
+        ch = self.channels[key]
+        if bearing.fs_hz is not None and header.fs != bearing.fs_hz:
+            ch.rejected += 1
+            if ch.rejected == 1:
+                log.warning("%s: block at %g Hz, configured %g Hz: rejected", key, header.fs, bearing.fs_hz)
+            return
+        if ch.last_seq is not None:
+            if header.seq > ch.last_seq + 1:
+                ch.gaps += header.seq - ch.last_seq - 1
+            elif header.seq <= ch.last_seq:
+                ch.out_of_order += 1
+        ch.last_seq, ch.fs = header.seq, header.fs
+        ch.blocks += 1
+        if self.recorder is not None and self.config.recording.record_raw:
+            self.recorder.write_raw(key, payload)
+        if self.on_raw is not None:
+            self.on_raw(key, payload)
+        samples = wire.decode(payload).samples
+        buf = self._buffers.get(key)
+        if buf is None:
+            length = max(1, round(self._window_spec[0] * header.fs))
+            hop = max(1, min(length, round(self._window_spec[1] * header.fs)))
+            buf = self._buffers[key] = WindowBuffer(length, hop)
+        axis = keys.parse_raw_key(key).axis
+        for x, t0 in buf.push(samples, header.t0_ns, header.fs):
+            ch.windows += 1
+            try:
+                item = Window(key, bearing, axis, x, header.fs, t0)
+                if self.backpressure:
+                    while not self._stop.is_set():
+                        try:
+                            self._queue.put(item, timeout=0.1)
+                            break
+                        except queue.Full:
+                            continue
+                else:
+                    self._queue.put_nowait(item)
+            except queue.Full:
+                self.counters["windows_dropped"] += 1
+                if self.counters["windows_dropped"] == 1:
+                    log.warning("analysis cannot keep up: dropping windows (counted in status)")
+
+    def _push_tacho(self, key: str, payload: bytes, header: wire.Header) -> None:
+        """Keep the last window length of the tacho channel (low rate: a plain concatenate is fine)."""
+        n = max(1, round(self._window_spec[0] * header.fs))
+        prev = self._tacho.get(key)
+        x = wire.decode(payload).samples
+        if prev is not None and prev[1] == header.fs:
+            x = np.concatenate([prev[0], x])[-n:]
+        self._tacho[key] = (x, header.fs)
+        if self.recorder is not None and self.config.recording.record_raw:
+            self.recorder.write_raw(key, payload)
+
+    # ------------------------------------------------------------------ analysis
+    def shaft_hz(self, w: Window) -> float | None:
+        """The shaft speed for a window from the bearing's speed source (None if not known yet)."""
+        s = w.bearing.speed
+        if s.source == "fixed":
+            return s.rpm / 60.0
+        if s.source == "tacho":
+            latest = self._tacho.get(s.tacho_key)
+            if latest is not None:
+                from monitor.dsp.speed import speed_from_tacho
+
+                try:
+                    return speed_from_tacho(latest[0], latest[1], pulses_per_rev=s.pulses_per_rev).mean_hz
+                except BearingMonitorError:
+                    pass
+            return s.rpm / 60.0 if s.rpm else None
+        from monitor.dsp.speed import estimate_speed
+
+        nominal = s.rpm / 60.0
+        lo = (s.rpm_min or s.rpm * 0.8) / 60.0
+        hi = (s.rpm_max or s.rpm * 1.2) / 60.0
+        tol = min(0.9, max(nominal - lo, hi - nominal) / nominal)
+        try:
+            return estimate_speed(w.samples, w.fs, nominal_hz=nominal, tolerance=tol).mean_hz
+        except BearingMonitorError:
+            return nominal
+
+    def _analysis_loop(self) -> None:
+        while True:
+            item = self._queue.get()
+            try:
+                if item is _STOP or self._stop.is_set():
+                    return
+                self._analyse_window(item)
+            except Exception as exc:  # one bad window never kills the worker
+                self.counters["analysis_errors"] += 1
+                self.last_error = f"{type(exc).__name__}: {exc}"
+                if self.counters["analysis_errors"] == 1 or not isinstance(exc, BearingMonitorError):
+                    log.warning("analysis of %s failed: %s", item.key, self.last_error)
+            finally:
+                self._queue.task_done()
+
+    def _analyse_window(self, w: Window) -> None:
+        b = w.bearing
+        shaft_hz = self.shaft_hz(w)
+        if shaft_hz is None:
+            raise BearingMonitorError(f"{w.key}: no shaft speed yet")
+        prov = {"key": w.key, "window_start_ns": w.t0_ns, "window_end_ns": w.t_end_ns}
+        d = self.analyse(w.samples, w.fs, b.bearing_geometry, shaft_hz, provenance=prov)
+        self.counters["windows_analysed"] += 1
+        body = d.model_dump(mode="json") if hasattr(d, "model_dump") else dict(d)
+        msg = {"bearing": b.id, "machine": b.machine, "site": self.site, "axis": w.axis, "key": w.key,
+               "time": iso_time(w.t_end_ns), "window_start_ns": w.t0_ns, "window_end_ns": w.t_end_ns, **body}
+        bearing_path = keys.bearing_prefix(self.site, b.machine, b.id)
+        self.last_diagnosis[f"{bearing_path}/{w.axis}"] = {
+            k: msg.get(k) for k in ("bearing", "axis", "time", "fault", "confidence", "severity", "shaft_hz")}
+        self._publish(keys.diagnosis_key(self.site, b.machine, b.id), msg, w.t_end_ns, "bearing_monitor.Diagnosis")
+        self._record_features(bearing_path, w, body)
+        if self.on_event is not None:
+            self.on_event("diagnosis", msg)
+        if w.key not in self.primary:
+            return
+        alert = self.engine.update(bearing_path, verdict_from_diagnosis(d, w.t_end_ns))
+        if alert is not None:
+            self.counters["alerts"] += 1
+            self._publish_alert(alert)
+
+    def _publish_alert(self, alert: Alert) -> None:
+        key = keys.alert_key(self.site, alert.machine, alert.bearing)
+        log.log(logging.WARNING if alert.state != "ok" else logging.INFO,
+                "%s %s -> %s: %s (confidence %.2f)", key, alert.previous_state, alert.state, alert.fault,
+                alert.confidence)
+        self._publish(key, alert, alert.time_ns)
+        if self.on_event is not None:
+            self.on_event("alert", alert.model_dump(mode="json"))
+
+    def _publish(self, key: str, obj: Any, log_time_ns: int, schema: str | None = None) -> None:
+        data = obj.model_dump_json().encode() if hasattr(obj, "model_dump_json") else json.dumps(obj).encode()
+        if self.recorder is not None:
+            try:
+                self.recorder.write_json(key, obj, log_time_ns=log_time_ns, schema_name=schema)
+            except BearingMonitorError as exc:
+                self.last_error = str(exc)
+        with self._pub_lock:
+            pub = self.publisher
+            if pub is None:
+                return
+            try:
+                pub.send(key, data)
+            except TransportError as exc:
+                self.counters["publish_errors"] += 1
+                self.last_error = str(exc)
+
+    def _record_features(self, bearing_path: str, w: Window, body: dict) -> None:
+        """Scalars a viewer can plot over time (Foxglove/Lichtblick decode JSON with a JSON schema)."""
+        if self.recorder is None:
+            return
+        probs = body.get("probabilities") or {}
+        feats = {"axis": w.axis, "confidence": body.get("confidence"), "severity_index": body.get("severity_index"),
+                 "shaft_hz": body.get("shaft_hz"), **{f"p_{k}": v for k, v in probs.items()}}
+        try:
+            self.recorder.write_json(f"{bearing_path}/features/{w.axis}", feats, log_time_ns=w.t_end_ns,
+                                     schema_name="bearing_monitor.Features")
+        except (BearingMonitorError, ValueError):
+            pass
+
+    # ------------------------------------------------------------------ status
+    def status(self) -> dict[str, Any]:
+        """What ``.../status`` answers and ``bearing-monitor status`` prints."""
+        tstats = self.transport.stats.as_dict() if self.transport is not None else {}
+        rec = None
+        if self.recorder is not None:
+            rec = {"enabled": True, "path": str(self.recorder.current_path) if self.recorder.current_path else None,
+                   **{k: v for k, v in self.recorder.stats.as_dict().items()}}
+        return {
+            "gateway": self.config.gateway.id, "site": self.site, "state": self.state,
+            "uptime_s": round(time.monotonic() - self.started, 3), "transport": self.config.transport.kind,
+            "blocks_in": sum(c.blocks for c in self.channels.values()),
+            "blocks_dropped": tstats.get("dropped", 0) + sum(c.rejected for c in self.channels.values()),
+            "sequence_gaps": sum(c.gaps for c in self.channels.values()),
+            "channels": {k: {"bearing": c.bearing, "blocks": c.blocks, "gaps": c.gaps, "rejected": c.rejected,
+                             "out_of_order": c.out_of_order, "last_seq": c.last_seq, "fs": c.fs, "windows": c.windows}
+                         for k, c in self.channels.items()},
+            "counters": dict(self.counters), "analysis_queue": self._queue.qsize(), "transport_stats": tstats,
+            "last_diagnosis": dict(self.last_diagnosis),
+            "alerts": [s.model_dump(mode="json", exclude={"last_alert"}) for s in self.engine.snapshot()],
+            "recording": rec or {"enabled": False}, "last_error": self.last_error,
+        }
+
+    def snapshot(self) -> dict[str, Any]:
+        return self.status()
+
+
+def run_until_signal(daemon: Daemon, duration_s: float | None = None) -> int:
+    """Run a started daemon until SIGTERM/SIGINT (or ``duration_s``); systemd notify + watchdog if set up."""
+    import signal
+
+    from monitor.service import SystemdNotifier
+
+    stop = threading.Event()
+
+    def on_signal(signum, frame):
+        stop.set()
+
+    old = {s: signal.signal(s, on_signal) for s in (signal.SIGTERM, signal.SIGINT)}
+    notifier = SystemdNotifier()
+    try:
+        daemon.wait_ready(timeout=5.0)
+        notifier.ready(f"{daemon.state}: {len(daemon.by_key)} channels")
+        notifier.start_watchdog(healthy=lambda: all(t.is_alive() for t in daemon._threads))
+        deadline = None if duration_s is None else time.monotonic() + duration_s
+        while not stop.is_set():
+            remaining = None if deadline is None else deadline - time.monotonic()
+            if remaining is not None and remaining <= 0:
+                break
+            stop.wait(0.5 if remaining is None else min(0.5, remaining))
+            notifier.status(f"{daemon.state}: {daemon.counters['windows_analysed']} windows, "
+                            f"{daemon.counters['alerts']} alerts")
+    finally:
+        notifier.stopping()
+        daemon.stop()
+        notifier.close()
+        for s, h in old.items():
+            signal.signal(s, h)
+    return 0

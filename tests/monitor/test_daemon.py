@@ -1,0 +1,185 @@
+"""The daemon in-process on the virtual transport, with an injected analysis (the real one is exercised by
+the end-to-end tests): windows, recording, alerts, overload accounting, replay equivalence, back-off."""
+from __future__ import annotations
+
+import json
+import time
+
+import numpy as np
+import pytest
+from pydantic import BaseModel
+
+from monitor import wire
+from monitor.config import load_config
+from monitor.daemon import Daemon, WindowBuffer
+from monitor.recording import RecordingReader
+from monitor.transports import make_transport
+
+FS = 10_000.0
+BLOCK = 500  # 50 ms
+T0 = 1_700_000_000_000_000_000
+SPALLED = "plant/site1/pump3/spalled/accel/x"
+HEALTHY = "plant/site1/pump3/healthy/accel/x"
+
+
+class FakeDiagnosis(BaseModel):
+    fault: str
+    confidence: float
+    severity: str
+    severity_index: float = 0.0
+    shaft_hz: float = 0.0
+    evidence: list = []
+    reason: str = ""
+
+
+def rms_analyse(samples, fs, geometry, shaft_hz, *, provenance=None):
+    """Deterministic stand-in: loud windows are 'outer_race', quiet ones 'healthy' (confidence from RMS)."""
+    rms = float(np.sqrt(np.mean(samples ** 2)))
+    if rms > 2.0:
+        return FakeDiagnosis(fault="outer_race", confidence=min(0.999, 0.9 + rms / 100), severity="high",
+                             severity_index=rms, shaft_hz=shaft_hz, reason=f"rms {rms:.3f}")
+    return FakeDiagnosis(fault="healthy", confidence=0.95, severity="none", shaft_hz=shaft_hz, reason=f"rms {rms:.3f}")
+
+
+def config(tmp_path, channel, **extra):
+    data = {
+        "gateway": {"site": "site1", "id": "gw1"},
+        "transport": {"kind": "virtual", "virtual": {"channel": channel}},
+        "bearings": [{"id": b, "machine": "pump3", "geometry": "6205", "fs_hz": FS,
+                      "speed": {"source": "fixed", "rpm": 1800}} for b in ("spalled", "healthy")],
+        "windows": {"length_s": 0.2, "overlap": 0.5},
+        "recording": {"directory": str(tmp_path / "rec"), "flush_interval_s": 0.2},
+        "alerting": {"raise_windows": 3, "clear_windows": 3},
+        **extra,
+    }
+    return load_config(data=data, environ={})
+
+
+def block(seq, amplitude):
+    x = amplitude * np.sin(2 * np.pi * 97 * (np.arange(BLOCK) + seq * BLOCK) / FS)
+    return wire.encode_array(x, FS, T0 + round(seq * BLOCK * 1e9 / FS), seq)
+
+
+def test_window_buffer_is_block_invariant():
+    x = np.random.default_rng(0).normal(size=5000)
+    whole = WindowBuffer(1000, 400).push(x, T0, FS)
+    parts = []
+    buf = WindowBuffer(1000, 400)
+    for i in range(0, 5000, 333):
+        parts += buf.push(x[i:i + 333], T0 + round(i * 1e9 / FS), FS)
+    assert len(whole) == len(parts) == 11
+    for (a, ta), (b, tb) in zip(whole, parts):
+        np.testing.assert_array_equal(a, b)
+        assert ta == tb
+
+
+def test_window_buffer_restarts_after_a_gap():
+    buf = WindowBuffer(1000, 1000)
+    assert buf.push(np.ones(600), T0, FS) == []
+    out = buf.push(np.ones(600), T0 + round(700 * 1e9 / FS), FS)  # 100 samples missing
+    assert out == [] and buf.fill == 600 and buf.t0_ns == T0 + round(700 * 1e9 / FS)
+
+
+def wait_for(cond, timeout=5.0):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if cond():
+            return True
+        time.sleep(0.01)
+    return cond()
+
+
+def run_live(tmp_path, channel, n_blocks=40):
+    cfg = config(tmp_path, channel)
+    events = []
+    d = Daemon(cfg, analyse=rms_analyse, on_event=lambda k, m: events.append((k, m))).start()
+    assert d.wait_ready()
+    with make_transport("virtual", channel=channel) as tx, make_transport("virtual", channel=channel) as sub:
+        sub.subscribe("plant/**/alert")
+        for seq in range(n_blocks):
+            if seq == 20:
+                tx.send(SPALLED, b"garbage that is no raw block")
+            tx.send(SPALLED, block(seq, 5.0))
+            tx.send(HEALTHY, block(seq, 1.0))
+        # 40 blocks of 50 ms = 2 s; windows of 0.2 s every 0.1 s: 19 per channel
+        assert wait_for(lambda: d.counters["windows_analysed"] == 38)
+        alerts = []
+        while (m := sub.recv(0.2)) is not None:
+            alerts.append((m.key, json.loads(m.payload)))
+        status = d.status()
+    d.stop()
+    return d, events, alerts, status
+
+
+def test_live_pipeline_records_diagnoses_and_alerts(tmp_path):
+    d, events, alerts, status = run_live(tmp_path, "daemon-live")
+    assert [(k, a["state"], a["fault"]) for k, a in alerts] == [("plant/site1/pump3/spalled/alert", "alarm", "outer_race")]
+    assert status["counters"]["malformed"] == 1 and status["blocks_in"] == 80 and status["sequence_gaps"] == 0
+    assert status["state"] == "running"
+    states = {(a["bearing"], a["state"]) for a in status["alerts"]}
+    assert states == {("spalled", "alarm"), ("healthy", "ok")}
+    assert status["last_diagnosis"]["plant/site1/pump3/spalled/x"]["fault"] == "outer_race"
+    # the recording: raw blocks (the wire bytes), diagnoses, alerts, features, config metadata
+    r = RecordingReader(tmp_path / "rec")
+    topics = r.topics()
+    assert topics[SPALLED] == "raw" and topics["plant/site1/pump3/spalled/diagnosis"] == "json"
+    assert topics["plant/site1/pump3/spalled/alert"] == "json"
+    raw = [m.data for m in r.iter_messages(SPALLED)]
+    assert raw == [block(s, 5.0) for s in range(40)]
+    assert r.metadata()["bearings"][0]["geometry"] == "6205"
+
+
+def test_replay_gives_the_same_diagnoses_as_live(tmp_path):
+    _, events, _, _ = run_live(tmp_path, "daemon-replay")
+    live = sorted((m["key"], m["window_start_ns"], m["fault"], m["confidence"]) for k, m in events if k == "diagnosis")
+    from monitor.cli.replay import replay_config
+
+    cfg = load_config(data=replay_config(str(tmp_path / "rec"), "max"), environ={})
+    replayed = []
+    d = Daemon(cfg, analyse=rms_analyse, on_event=lambda k, m: replayed.append((k, m)), backpressure=True).start()
+    assert d.finished.wait(10)
+    d.drain()
+    d.stop()
+    again = sorted((m["key"], m["window_start_ns"], m["fault"], m["confidence"]) for k, m in replayed if k == "diagnosis")
+    assert again == live and len(live) == 38
+    assert [m["state"] for k, m in replayed if k == "alert"] == ["alarm"]
+
+
+def test_overload_drops_windows_counted_and_ingest_does_not_wait(tmp_path):
+    def slow(*a, **k):
+        time.sleep(0.2)
+        return rms_analyse(*a, **k)
+
+    cfg = config(tmp_path, "daemon-slow", limits={"analysis_queue_windows": 2})
+    d = Daemon(cfg, analyse=slow).start()
+    assert d.wait_ready()
+    with make_transport("virtual", channel="daemon-slow") as tx:
+        t = time.monotonic()
+        for seq in range(40):
+            tx.send(SPALLED, block(seq, 5.0))
+        assert wait_for(lambda: d.status()["blocks_in"] == 40)
+        ingest_s = time.monotonic() - t
+    s = d.status()
+    d.stop()
+    # 19 windows at 0.2 s each would take 3.8 s to analyse; ingest finished long before (no waiting), and
+    # everything that did not fit the 2-window queue is counted.
+    assert ingest_s < 2.0
+    assert s["counters"]["windows_dropped"] >= 10
+    assert s["counters"]["windows_dropped"] + s["counters"]["windows_analysed"] + s["analysis_queue"] <= 19
+
+
+def test_unreachable_transport_is_retried_with_back_off_then_recovers(tmp_path):
+    import socket
+
+    with socket.socket() as s:  # a port nobody listens on (yet)
+        s.bind(("127.0.0.1", 0))
+        ep = f"tcp/127.0.0.1:{s.getsockname()[1]}"
+    cfg = config(tmp_path, "unused", transport={"kind": "zenoh", "zenoh": {"mode": "client", "connect": [ep]}})
+    d = Daemon(cfg, analyse=rms_analyse).start()
+    try:
+        assert wait_for(lambda: d.state == "degraded", 5)
+        assert d.status()["state"] == "degraded" and d.counters["transport_failures"] >= 1
+        with make_transport("zenoh", mode="router", listen=[ep]):
+            assert wait_for(lambda: d.state == "running", 8)  # back-off 0.5, 1, 2, 4 s
+    finally:
+        d.stop()

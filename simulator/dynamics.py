@@ -171,3 +171,16 @@ def analyse(sim: Simulation, *, phase: str = "cage", signal: str = "rotor") -> D
     section = poincare_section(sim, phase=phase)
     motion = classify_motion(section, sim.displacement_m)
     return DynamicsReport(f, spec, lines, dominant, dominant_low, acc.std(axis=0).tolist(), section, motion)
+
+
+def summarise(sim: Simulation) -> dict:
+    """A JSON-able summary of `analyse` (for tables and process pools): RMS, dominant lines, line
+    levels per axis in g RMS, the motion class and the run's label/speed/sensor flag."""
+    rep = analyse(sim)
+    return {
+        "label": sim.label, "rpm": sim.rpm, "sensor": sim.sensor, "fs": sim.fs,
+        "duration_s": sim.accel_ms2.shape[0] / sim.fs, "rms_g": rep.rms_g,
+        "dominant": rep.dominant, "dominant_low": rep.dominant_low, "lines": rep.lines,
+        "motion": {"label": rep.motion.label, "period": rep.motion.period, "k": rep.motion.k,
+                   "points": rep.motion.points, "describe": rep.motion.describe()},
+    }

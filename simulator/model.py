@@ -114,10 +114,9 @@ def initial_state(params: RigParameters, *, sensor: bool, defects: np.ndarray, o
     ``omega`` (rad/s): Newmark is second order only from consistent initial accelerations (with a₀ = 0
     the error of the whole run is O(dt)).
     """
-    z = np.zeros(nm.N_STATE)
+    z = nm.new_state(shaft=shaft, cage=cage, spin=spin)
     xy = static_equilibrium(params, cage=cage, shaft=shaft, spin=spin, defects=defects)
     z[nm.S_X], z[nm.S_Y] = xy
-    z[nm.S_SHAFT], z[nm.S_CAGE], z[nm.S_SPIN] = shaft, cage, spin
     p0 = pack_parameters(params, sensor=False)
     theta = ball_angles(cage, params.bearing.balls)
     fc = contact_force(xy, theta, defect_deflection(cage, shaft, spin, p0, defects), p0)

@@ -12,10 +12,13 @@ Hertz force. Per step, with x₁ the unknown displacement at t + dt (Newmark 195
 solved by Newton with the 2×2 system inverted in closed form. The scheme is unconditionally stable and
 second order; for a linear undamped system it conserves energy exactly (tested).
 
-Hot-loop choices (measured, see docs/rig.md): the ball angles are one sin/cos of the cage angle rotated
-by precomputed offsets; shaft, cage and spin angles are accumulated separately and wrapped to [0, 2π) so
-precision does not decay on long runs and a block can continue exactly where the previous one stopped;
-defect deflections are evaluated once per step, not per Newton iteration; no allocation in the loop.
+Hot-loop choices (measured, see docs/rig.md): at constant speed the cos/sin of the cage and shaft angles
+advance by a rotation recurrence (no libm call per step; renormalised every step, carried in the state so
+blocks continue bit for bit; on a speed ramp they are evaluated directly); the ball angles are the cage's
+rotated by precomputed offsets; shaft, cage and spin angles are accumulated separately and wrapped to
+[0, 2π) so precision does not decay on long runs; a race spall narrower than the ball spacing can lie
+under one ball only, the nearest, so its profile is evaluated once per step, not once per ball; defect
+deflections are computed once per step, not per Newton iteration; no allocation in the loop.
 
 The housing mode of the sensor path (simulator.params.SensorPath) is integrated in the same loop by the
 same (linear, so exact-solve) Newmark scheme, driven one-way by the ball contact forces.
@@ -38,7 +41,9 @@ N_PARAMS = 14
 S_X, S_Y, S_VX, S_VY, S_AX, S_AY = range(6)
 S_HX, S_HY, S_HVX, S_HVY, S_HAX, S_HAY = range(6, 12)
 S_SHAFT, S_CAGE, S_SPIN, S_ITER, S_STEPS = range(12, 17)
-N_STATE = 17
+# cos/sin of the cage and shaft angles, advanced by rotation recurrences at constant speed.
+S_CC, S_SC, S_CSH, S_SSH = range(17, 21)
+N_STATE = 21
 
 # Output columns, one row per output sample.
 O_X, O_Y, O_VX, O_VY, O_AX, O_AY, O_HAX, O_HAY, O_SHAFT, O_CAGE = range(10)
@@ -47,7 +52,16 @@ N_OUT = 10
 MAX_NEWTON = 50
 
 
-@njit(cache=True, inline="always")
+def new_state(*, shaft: float = 0.0, cage: float = 0.0, spin: float = 0.0) -> np.ndarray:
+    """A state vector at rest at the origin with the given angles (rad) and their cos/sin."""
+    z = np.zeros(N_STATE)
+    z[S_SHAFT], z[S_CAGE], z[S_SPIN] = shaft % TWO_PI, cage % TWO_PI, spin % TWO_PI
+    z[S_CC], z[S_SC] = math.cos(z[S_CAGE]), math.sin(z[S_CAGE])
+    z[S_CSH], z[S_SSH] = math.cos(z[S_SHAFT]), math.sin(z[S_SHAFT])
+    return z
+
+
+@njit(cache=True, inline="always", error_model="numpy")
 def _profile(offset, hw, depth, edge, shape, radius, half_len):
     """Scalar twin of simulator.defects.profile: deflection (m) at angular offset (rad) from the centre."""
     w = offset - TWO_PI * math.floor((offset + math.pi) / TWO_PI)
@@ -64,7 +78,7 @@ def _profile(offset, hw, depth, edge, shape, radius, half_len):
     return -min(depth, drop)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def integrate(z, p, defects, n_out, k_sub, dt, omega0, alpha, out):
     """Advance the state ``z`` (N_STATE,) in place by n_out·k_sub steps of ``dt`` s, writing ``out``.
 
@@ -102,6 +116,14 @@ def integrate(z, p, defects, n_out, k_sub, dt, omega0, alpha, out):
     use_housing = mh > 0.0
     hj = mh * c4 + ch * c2 + kh
 
+    beta = TWO_PI / nb
+    ramp = alpha != 0.0
+    # Rotation increments at constant speed (unused on a ramp).
+    dcage = omega0 * dt * cage_ratio
+    rc_c, rc_s = math.cos(dcage), math.sin(dcage)
+    rs_c, rs_s = math.cos(omega0 * dt), math.sin(omega0 * dt)
+    cc, sc, csh, ssh = z[S_CC], z[S_SC], z[S_CSH], z[S_SSH]
+
     x, y, vx, vy, ax, ay = z[S_X], z[S_Y], z[S_VX], z[S_VY], z[S_AX], z[S_AY]
     hx, hy, hvx, hvy, hax, hay = z[S_HX], z[S_HY], z[S_HVX], z[S_HVY], z[S_HAX], z[S_HAY]
     shaft, cage, spin = z[S_SHAFT], z[S_CAGE], z[S_SPIN]
@@ -123,10 +145,22 @@ def integrate(z, p, defects, n_out, k_sub, dt, omega0, alpha, out):
             spin += dphi * spin_ratio
             while spin >= TWO_PI:
                 spin -= TWO_PI
-            cc = math.cos(cage)
-            sc = math.sin(cage)
-            csh = math.cos(shaft)
-            ssh = math.sin(shaft)
+            if ramp:
+                cc = math.cos(cage)
+                sc = math.sin(cage)
+                csh = math.cos(shaft)
+                ssh = math.sin(shaft)
+            else:
+                t1 = cc * rc_c - sc * rc_s
+                sc = sc * rc_c + cc * rc_s
+                g1 = 1.5 - 0.5 * (t1 * t1 + sc * sc)  # first-order renormalisation onto the unit circle
+                cc = t1 * g1
+                sc *= g1
+                t1 = csh * rs_c - ssh * rs_s
+                ssh = ssh * rs_c + csh * rs_s
+                g1 = 1.5 - 0.5 * (t1 * t1 + ssh * ssh)
+                csh = t1 * g1
+                ssh *= g1
             for i in range(nb):
                 ci[i] = cc * cb[i] - sc * sb[i]
                 si[i] = sc * cb[i] + cc * sb[i]
@@ -142,8 +176,14 @@ def integrate(z, p, defects, n_out, k_sub, dt, omega0, alpha, out):
                     sd[b] += _profile(spin - pos - math.pi, hw, depth, edge, shape, radius, half_len)
                 else:
                     ref = pos if kind == 0.0 else pos + shaft
-                    for i in range(nb):
-                        sd[i] += _profile(cage + offs[i] - ref, hw, depth, edge, shape, radius, half_len)
+                    if hw < 0.5 * beta:
+                        # Only the ball nearest the spall centre can be over it.
+                        jn = math.floor((ref - cage) / beta + 0.5)
+                        b = int(jn) % nb
+                        sd[b] += _profile(cage + jn * beta - ref, hw, depth, edge, shape, radius, half_len)
+                    else:
+                        for i in range(nb):
+                            sd[i] += _profile(cage + offs[i] - ref, hw, depth, edge, shape, radius, half_len)
             fx = w_load + me * (w1 * w1 * csh + alpha * ssh)
             fy = me * (w1 * w1 * ssh - alpha * csh)
 
@@ -226,5 +266,6 @@ def integrate(z, p, defects, n_out, k_sub, dt, omega0, alpha, out):
     z[S_X], z[S_Y], z[S_VX], z[S_VY], z[S_AX], z[S_AY] = x, y, vx, vy, ax, ay
     z[S_HX], z[S_HY], z[S_HVX], z[S_HVY], z[S_HAX], z[S_HAY] = hx, hy, hvx, hvy, hax, hay
     z[S_SHAFT], z[S_CAGE], z[S_SPIN] = shaft, cage, spin
+    z[S_CC], z[S_SC], z[S_CSH], z[S_SSH] = cc, sc, csh, ssh
     z[S_ITER] += iters
     z[S_STEPS] += step

@@ -10,6 +10,7 @@ from __future__ import annotations
 import os
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
+from typing import Any, Callable
 
 from simulator.defects import Defect
 from simulator.errors import InputError
@@ -80,18 +81,25 @@ def run_trial(number: int, *, duration_s: float = 1.0, fs: float = 25600.0, sens
     return simulate(params, t.defects, rpm=t.rpm, duration_s=duration_s, fs=fs, sensor=sensor, label=t.label)
 
 
-def _run(args: tuple) -> Simulation:
-    number, duration_s, fs, sensor, params_json = args
+def _run(args: tuple):
+    number, duration_s, fs, sensor, params_json, reduce = args
     params = RigParameters.model_validate_json(params_json) if params_json else None
-    return run_trial(number, duration_s=duration_s, fs=fs, sensor=sensor, params=params)
+    sim = run_trial(number, duration_s=duration_s, fs=fs, sensor=sensor, params=params)
+    return sim if reduce is None else reduce(sim)
 
 
 def run_trials(numbers=tuple(TRIALS), *, duration_s: float = 1.0, fs: float = 25600.0, sensor: bool = False,
-               params: RigParameters | None = None, workers: int | None = None) -> list[Simulation]:
-    """Simulate several trials on a process pool (one per core by default), results in input order."""
+               params: RigParameters | None = None, workers: int | None = None,
+               reduce: Callable[[Simulation], Any] | None = None) -> list:
+    """Simulate several trials on a process pool (one per core by default), results in input order.
+
+    ``reduce`` (a picklable module-level function, e.g. `simulator.dynamics.summarise`) runs in the
+    worker and only its result travels back: a 10 s trial is ~20 MB of arrays, whose transfer would
+    otherwise cost more than the pool saves.
+    """
     numbers = [trial(n).number for n in numbers]
     workers = workers or min(len(numbers), os.cpu_count() or 1)
-    jobs = [(n, duration_s, fs, sensor, params.model_dump_json() if params else None) for n in numbers]
+    jobs = [(n, duration_s, fs, sensor, params.model_dump_json() if params else None, reduce) for n in numbers]
     if workers <= 1:
         return [_run(j) for j in jobs]
     with ProcessPoolExecutor(max_workers=workers) as pool:

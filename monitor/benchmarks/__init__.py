@@ -9,4 +9,5 @@ from __future__ import annotations
 # Suites in the order they run; each module is imported only when it runs.
 SUITES = [
     "monitor.benchmarks.diagnosis",
+    "monitor.benchmarks.rig",
 ]

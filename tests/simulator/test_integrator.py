@@ -76,8 +76,7 @@ def test_agrees_with_solve_ivp_dop853(defects):
 def test_static_equilibrium_under_load_alone(cage):
     p = RigParameters(unbalance_kgm=0.0)
     pk = pack_parameters(p, sensor=False)
-    z = np.zeros(nm.N_STATE)  # from rest at the centre: free flight across the clearance, then it settles
-    z[nm.S_CAGE] = cage
+    z = nm.new_state(cage=cage)  # from rest at the centre: free flight across the clearance, then it settles
     z[nm.S_AX] = p.load_n / p.mass_kg
     out = np.empty((2000, nm.N_OUT))
     nm.integrate(z, pk, np.zeros((0, 9)), 2000, 10, 1e-5, 0.0, 0.0, out)  # 0.2 s, cage at rest
@@ -105,7 +104,7 @@ def test_energy_conserved_undamped_unforced_linearised():
     p = RigParameters(damping_ns_per_m=0.0, load_n=0.0, unbalance_kgm=0.0, clearance_m=-5e-6)
     pk = pack_parameters(p, sensor=False, contact_exponent=1.0, newton_tol_m=1e-20)
     pk[nm.P_K] = 1e7  # N/m per ball: a ~1.3 kHz mode with 0.3 kg
-    z = np.zeros(nm.N_STATE)
+    z = nm.new_state()
     z[nm.S_X], z[nm.S_Y], z[nm.S_VX], z[nm.S_VY] = 1e-6, -0.4e-6, 2e-3, 5e-3
     k_total = pk[nm.P_K] * p.bearing.balls / 2
     z[nm.S_AX], z[nm.S_AY] = -k_total * z[nm.S_X] / p.mass_kg, -k_total * z[nm.S_Y] / p.mass_kg

@@ -31,12 +31,13 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Any, Callable, Literal, Protocol, Sequence
+from typing import Any, Literal, Protocol, Sequence
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 from scipy import fft as sfft
 
+from monitor.dsp.block import Block
 from monitor.dsp.envelope import EnvelopeSpectrum, ses_from_rfft
 from monitor.dsp.kurtogram import Kurtogram, kurtogram_from_rfft
 from monitor.dsp.peaks import FamilyMatch, Line, floor_curve, match_family, refine_frequency
@@ -368,6 +369,13 @@ def diagnose_signal(
                     "kurtogram_sk": ctx.kurtogram.max_sk,
                     "assessor_notes": {r.assessor: r.notes for r in results}},
     )
+
+
+def diagnose_block(block: Block, geometry: BearingGeometry, shaft_hz: float, **kwargs: Any) -> Diagnosis:
+    """`diagnose_signal` on a `monitor.dsp.block.Block`; its channel, t0, seq and processing go to provenance."""
+    prov = {"channel": block.channel, "t0_ns": block.t0_ns, "t_end_ns": block.t_end_ns, "seq": block.seq,
+            "units": block.units, "processing": list(block.processing), **kwargs.pop("provenance", {})}
+    return diagnose_signal(block.samples, block.fs, geometry, shaft_hz, provenance=prov, **kwargs)
 
 
 def _severity(index: float) -> Severity:

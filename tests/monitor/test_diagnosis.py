@@ -143,3 +143,14 @@ def test_config_is_validated():
         DiagnosisConfig(slip_tolerance=0.5)
     with pytest.raises(ValueError):
         DiagnosisConfig(unknown_key=1)
+
+
+def test_diagnose_block_carries_the_block_metadata():
+    from monitor.diagnosis import diagnose_block
+    from monitor.dsp.block import Block
+
+    b = Block(fault_signal(F.bpfo), FS, t0_ns=1_700_000_000_000_000_000, channel="pump3.de.accel_x", seq=7)
+    d = diagnose_block(b, G, FR)
+    assert d.fault == "outer_race"
+    assert d.provenance["channel"] == "pump3.de.accel_x" and d.provenance["seq"] == 7
+    assert d.provenance["t0_ns"] == 1_700_000_000_000_000_000

@@ -130,20 +130,40 @@ def _line(f: np.ndarray, a: np.ndarray, f0: float) -> float:
     return float(a[sel].max()) if np.any(sel) else 0.0
 
 
-def measure_responses(accel_g: np.ndarray, fs: float, rpm: float, geometry, *, sensor: bool) -> dict[str, float]:
-    """The responses of ``RESPONSES`` from one record. accel_g: (n, 2), column 0 the load direction x."""
+def measure_channel(x_g: np.ndarray, fs: float, rpm: float, geometry, *, sensor: bool,
+                    axis: str = "vertical") -> dict[str, float]:
+    """The responses one channel gives: its spectrum peak (named ``axis``: ``vertical`` for the load
+    direction x, ``horizontal`` for y) and, for the load direction only, the three envelope lines.
+
+    x_g : (n,) acceleration in g. The envelope lines of the DOE are taken on the load direction, so a
+    horizontal channel yields only ``horizontal``.
+    """
     from simulator.kinematics import defect_frequencies
 
+    x = np.asarray(x_g, dtype=float)
+    if x.ndim != 1 or x.size < 64 or not np.all(np.isfinite(x)):
+        raise InputError(f"need a finite 1-D record of at least 64 samples, got shape {x.shape}")
+    if axis not in ("vertical", "horizontal"):
+        raise InputError(f"axis must be 'vertical' (load direction) or 'horizontal', got {axis!r}")
+    out = {axis: _peak(x, fs)}
+    if axis == "vertical":
+        band = ENVELOPE_BAND_HZ[bool(sensor)]
+        if band[1] >= fs / 2:
+            raise InputError(f"envelope band {band} Hz needs fs > {2 * band[1]:g} Hz, got {fs:g}")
+        fr = defect_frequencies(geometry, rpm / 60.0)
+        f, a = _ses(x, fs, band)
+        out.update(env_bpfo=_line(f, a, fr.bpfo), env_bpfi=_line(f, a, fr.bpfi), env_2bsf=_line(f, a, 2 * fr.bsf))
+    return out
+
+
+def measure_responses(accel_g: np.ndarray, fs: float, rpm: float, geometry, *, sensor: bool) -> dict[str, float]:
+    """The responses of ``RESPONSES`` from one record. accel_g: (n, 2), column 0 the load direction x."""
     accel_g = np.asarray(accel_g, dtype=float)
     if accel_g.ndim != 2 or accel_g.shape[1] != 2 or accel_g.shape[0] < 64:
         raise InputError(f"need an (n ≥ 64, 2) acceleration record, got {accel_g.shape}")
-    fr = defect_frequencies(geometry, rpm / 60.0)
-    band = ENVELOPE_BAND_HZ[bool(sensor)]
-    if band[1] >= fs / 2:
-        raise InputError(f"envelope band {band} Hz needs fs > {2 * band[1]:g} Hz, got {fs:g}")
-    f, a = _ses(accel_g[:, 0], fs, band)
-    return {"horizontal": _peak(accel_g[:, 1], fs), "vertical": _peak(accel_g[:, 0], fs),
-            "env_bpfo": _line(f, a, fr.bpfo), "env_bpfi": _line(f, a, fr.bpfi), "env_2bsf": _line(f, a, 2 * fr.bsf)}
+    out = measure_channel(accel_g[:, 0], fs, rpm, geometry, sensor=sensor, axis="vertical")
+    out.update(measure_channel(accel_g[:, 1], fs, rpm, geometry, sensor=sensor, axis="horizontal"))
+    return {r: out[r] for r in RESPONSES}
 
 
 def _run_key(params_json: str, defects, rpm: float, duration_s: float, fs: float, sensor: bool) -> str:

@@ -171,6 +171,14 @@ class Design:
             terms, _ = parse_terms(terms, self.factor_names)
         return alias_structure(self.coded_columns(), terms, self.factor_names)
 
+    def alias_matrix(self, terms: str | Sequence[Term] = "linear", omitted: str | Sequence[Term] = "2fi") -> dict:
+        """Biases of the ``terms`` estimates by the ``omitted`` terms; see ``alias_matrix``."""
+        if isinstance(terms, str):
+            terms, _ = parse_terms(terms, self.factor_names)
+        if isinstance(omitted, str):
+            omitted, _ = parse_terms(omitted, self.factor_names)
+        return alias_matrix(self.coded_columns(), terms, omitted, self.factor_names)
+
     def to_csv(self, path, *, coded: bool = False, run_column: str = "run") -> None:
         """Write the runs, one row each, with a header ``run,<factor names>`` (natural units by default)."""
         values = self.coded if coded else self.natural
@@ -490,3 +498,41 @@ def alias_structure(coded: Mapping[str, np.ndarray], terms: Sequence[Term],
         tol = 1e-9 * max(1.0, float(np.max(np.abs(coef))) if coef.size else 1.0)
         aliases[t.name] = {a.name: float(round(c, 12)) for a, c in zip(accepted, coef) if abs(c) > tol}
     return AliasStructure(tuple(accepted), aliases, n)
+
+
+def alias_matrix(coded: Mapping[str, np.ndarray], model_terms: Sequence[Term], omitted_terms: Sequence[Term],
+                 factor_order: Sequence[str] | None = None) -> dict[str, dict[str, float]]:
+    """The alias (bias) matrix A = (X₁ᵀX₁)⁻¹X₁ᵀX₂ of an estimable model X₁ against omitted terms X₂.
+
+    If the omitted terms have effects β₂, the fitted coefficients estimate β₁ + Aβ₂ (Montgomery, *Design
+    and Analysis of Experiments*, §8.7; Myers & Montgomery 2002, §4.4). Returns, for each fitted term
+    (intercept first), the omitted terms with a non-zero entry: ``{"A": {"B*D": 1.0, "C*E": 1.0}}``
+    reads [A] = A + B·D + C·E.
+    """
+    order = list(factor_order) if factor_order is not None else list(coded)
+    model = sort_terms([t for t in model_terms if t != INTERCEPT], order)
+    al = alias_structure(coded, model, order)
+    if not al.full_rank:
+        raise InputError("the model itself is not estimable: " + "; ".join(al.equation(t) for t in al.not_estimable))
+    omitted = [t for t in sort_terms(omitted_terms, order) if t not in model and t != INTERCEPT]
+    X1 = model_matrix(model, coded)
+    out: dict[str, dict[str, float]] = {t.name: {} for t in (INTERCEPT, *model)}
+    if not omitted:
+        return out
+    X2 = model_matrix(omitted, coded, intercept=False)
+    A, *_ = np.linalg.lstsq(X1, X2, rcond=None)
+    for i, t in enumerate((INTERCEPT, *model)):
+        for j, o in enumerate(omitted):
+            if abs(A[i, j]) > 1e-9:
+                out[t.name][o.name] = float(round(A[i, j], 12))
+    return out
+
+
+def alias_text(matrix: Mapping[str, Mapping[str, float]]) -> list[str]:
+    """``[A] = A + 1·B*D + 1·C*E`` lines for the fitted terms that carry aliases."""
+    lines = []
+    for name, row in matrix.items():
+        if row:
+            parts = " ".join(f"{'-' if c < 0 else '+'} {abs(c):.4g}·{o}" for o, c in row.items())
+            lines.append(f"[{name}] = {name} {parts}")
+    return lines

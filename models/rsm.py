@@ -653,7 +653,14 @@ def fit_table(table: str, response: str, terms: str | Sequence[str], factors: Se
         from models.doe import kankar2011_factors
 
         factors = kankar2011_factors()
-    return fit_surface(data, response, terms, factors, data_source=str(path), **kwargs)
+    surface = fit_surface(data, response, terms, factors, data_source=str(path), **kwargs)
+    if path.resolve() == PACKAGED_TABLES["table4"].resolve():
+        from models.doe import kankar2011_design
+
+        surface.model_card["design"] = kankar2011_design().description
+        surface.model_card["notes"] = ("Kankar, Sharma & Harsha 2011, Table 4 (PAPER.md §4); the paper's Table 6 is "
+                                       "labelled 'displacement' but is of acceleration (g RMS)")
+    return surface
 
 
 def _versions() -> dict[str, str]:
@@ -759,7 +766,8 @@ def format_report(s: FittedSurface) -> str:
     stats_rows = [
         ("Std. dev.", _g(s.std_dev), "R²", _g(s.r2, ".6g")),
         ("Mean", _g(s.mean_response), "Adjusted R²", _g(s.adj_r2, ".6g")),
-        ("C.V. %", _g(100 * s.std_dev / s.mean_response if s.std_dev and s.mean_response else None),
+        ("C.V. %", _g(100 * s.std_dev / s.mean_response if s.std_dev and s.mean_response and s.transform == "none"
+                      else None),
          "Predicted R²", _g(s.pred_r2, ".6g")),
         ("PRESS", _g(s.press), "Residual df", str(s.df_residual)),
     ]

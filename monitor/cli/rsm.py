@@ -283,9 +283,24 @@ def run_alias(args: argparse.Namespace) -> int:
     else:
         raise InputError("give --design NAME or --table CSV")
     al = design.alias_structure(args.terms)
+    bias = {}
+    if al.full_rank:
+        # What the fitted terms also carry: the omitted two-factor interactions (and squares, for a model
+        # with squares), the classical alias list of a fractional factorial.
+        from models.terms import parse_terms
+
+        fitted, _ = parse_terms(args.terms, design.factor_names)
+        omitted_spec = "quadratic" if any(max(e for _, e in t.powers) > 1 for t in fitted) else "2fi"
+        omitted, _ = parse_terms(omitted_spec, design.factor_names)
+        names = {t.name for t in fitted}
+        omitted = [t for t in omitted if t.name not in names]
+        if omitted:
+            from models.doe import alias_matrix
+
+            bias = alias_matrix(design.coded_columns(), fitted, omitted, design.factor_names)
     if args.json:
         d = al.to_dict()
-        d.update(design=design.name, description=design.description, **design.info)
+        d.update(design=design.name, description=design.description, alias_matrix=bias, **design.info)
         print_json(d)
         return 0
     print(f"{design.name}: {design.description}")
@@ -293,6 +308,12 @@ def run_alias(args: argparse.Namespace) -> int:
         if k == "defining_relation":
             print("defining relation: " + ", ".join(v))
     print(al.describe())
+    from models.doe import alias_text
+
+    lines = alias_text(bias)
+    if lines:
+        print("biases of the fitted terms by omitted terms (alias matrix):")
+        print("\n".join(f"  {ln}" for ln in lines))
     return 0
 
 

@@ -198,3 +198,16 @@ def test_term_parsing():
     with pytest.raises(InputError):
         parse_terms("A,Z", ["A", "B"])
     assert len(parse_terms("quadratic", list("ABC"))[0]) == 9
+
+
+def test_alias_matrix_of_a_resolution_iii_fraction():
+    # I = ABD = ACE = BCDE: each main effect is biased by the interactions its words pair it with
+    d = fractional_factorial(factors(5), ["D=AB", "E=AC"])
+    m = d.alias_matrix("linear", "2fi")
+    assert m["A"] == {"B*D": 1.0, "C*E": 1.0}
+    assert m["B"] == {"A*D": 1.0} and m["C"] == {"A*E": 1.0} and m["D"] == {"A*B": 1.0} and m["E"] == {"A*C": 1.0}
+    assert m["Intercept"] == {}
+    # a full factorial has none: every column is orthogonal
+    assert all(not v for v in full_factorial(factors(3)).alias_matrix("linear", "2fi").values())
+    with pytest.raises(InputError):
+        kankar2011_design().alias_matrix("2fi", "quadratic")  # the model itself is not estimable

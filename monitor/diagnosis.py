@@ -136,6 +136,9 @@ class DiagnosisConfig(BaseModel):
     # 4 dB/nat is sharper, because lines that clear the gate already carry most of the surprise.
     db_per_nat: float = Field(4.0, gt=0)
     sideband_weight: float = Field(0.5, ge=0, le=1, description="weight of a sideband relative to a harmonic")
+    # Kurtogram maximum below this many standard deviations of the Gaussian-noise SK estimate → no band
+    # is impulsive; the whole band above the lines is demodulated instead.
+    sk_sigmas: float = Field(4.0, ge=0)
 
 
 @dataclass(frozen=True)
@@ -365,7 +368,8 @@ def diagnose_signal(
         evidence=evidence, deciding_line=evidence[0].name if evidence else None, severity=severity,
         severity_index=float(sev_index), probabilities={k: float(v) for k, v in probs.items()}, reason=reason,
         band_hz=tuple(float(b) for b in ctx.ses.band_hz), model_versions=versions,
-        provenance={**prov, "prewhiten": cfg.prewhiten, "kurtogram_level": ctx.kurtogram.level,
+        provenance={**prov, "prewhiten": cfg.prewhiten, "band_rule": ctx.extras["band_rule"],
+                    "kurtogram_level": ctx.kurtogram.level,
                     "kurtogram_sk": ctx.kurtogram.max_sk,
                     "assessor_notes": {r.assessor: r.notes for r in results}},
     )
@@ -410,11 +414,23 @@ def analyse(x: np.ndarray, fs: float, geometry: BearingGeometry, shaft_hz: float
     else:
         work = spectrum
     f_hi = max(freqs.bpfo, freqs.bpfi + fr, freqs.two_bsf + freqs.ftf)
+    # The band must lie above the envelope lines it is to carry (Randall & Antoni 2011 §3.2: demodulate a
+    # resonance excited by the impacts, not the low-frequency region where the fault and shaft lines
+    # themselves sit): its lower edge above the highest line matched, (harmonics + 1)·f_hi.
     kg = kurtogram_from_rfft(work, n, fs, max_level=cfg.max_level,
-                             min_bandwidth_hz=cfg.min_band_factor * (freqs.bpfi + fr))
+                             min_bandwidth_hz=cfg.min_band_factor * (freqs.bpfi + fr),
+                             min_low_hz=(cfg.harmonics + 1) * f_hi)
     f_max = (cfg.harmonics + 1) * f_hi * (1 + cfg.slip_tolerance) + max(40 * df, 0.2 * f_hi) + fr
-    ses = ses_from_rfft(work, n, fs, kg.band_hz, f_max_hz=f_max)
+    # For complex Gaussian noise the SK estimate of a band of m samples has a standard deviation of about
+    # 2/sqrt(m) (Antoni, MSSP 20 (2006) 282, §4.1). Below sk_sigmas of them nothing is impulsive — e.g.
+    # a fast fault whose rings overlap into a periodic signal (negative SK) — and the "best" band is only
+    # the noisiest one; demodulate the whole band above the lines instead.
+    m_best = (kg.band_hz[1] - kg.band_hz[0]) / df
+    band, band_rule = kg.band_hz, "kurtogram"
+    if kg.max_sk < cfg.sk_sigmas * 2.0 / math.sqrt(max(m_best, 1.0)):
+        band, band_rule = ((cfg.harmonics + 1) * f_hi, 0.5 * fs), "wide (no significant spectral kurtosis)"
+    ses = ses_from_rfft(work, n, fs, band, f_max_hz=f_max)
     # SES floor: blocks of 80 grid bins = 40 resolution bins (the grid is zero-padded ×2).
     ses_floor = floor_curve(ses.amplitude, 80)
     return AnalysisContext(np.asarray(x), fs, geometry, shaft_hz, fr, freqs, spectrum, kg, ses, cfg,
-                           {"ses_floor": ses_floor})
+                           {"ses_floor": ses_floor, "band_rule": band_rule})

@@ -15,7 +15,7 @@ G = lookup_bearing("6205")
 F = defect_frequencies(G, FR)
 
 
-def fault_signal(rate_hz, seconds=1.5, fres=3300.0, am_hz=None, noise=0.15, seed=0):
+def fault_signal(rate_hz, seconds=1.5, fres=3300.0, am_hz=None, noise=0.15, seed=0, decay=900.0, fr=FR):
     """Impulses at ``rate_hz`` (with 0.5 % random jitter, as slip does) ringing a resonance; for an inner
     race, amplitude-modulated at ``am_hz`` (the spall passes through the load zone once per turn)."""
     rng = np.random.default_rng(seed)
@@ -25,9 +25,9 @@ def fault_signal(rate_hz, seconds=1.5, fres=3300.0, am_hz=None, noise=0.15, seed
     x = np.zeros(n)
     amp = 1.0 if am_hz is None else 1.0 + 0.8 * np.cos(2 * np.pi * am_hz * times)
     x[(times * FS).astype(int)] = amp
-    t = np.arange(300) / FS
-    x = np.convolve(x, np.exp(-900 * t) * np.sin(2 * np.pi * fres * t))[:n]
-    x += 0.2 * np.sin(2 * np.pi * FR * np.arange(n) / FS)  # unbalance: a shaft line, not a fault
+    t = np.arange(int(FS * 8 / decay)) / FS
+    x = np.convolve(x, np.exp(-decay * t) * np.sin(2 * np.pi * fres * t))[:n]
+    x += 0.2 * np.sin(2 * np.pi * fr * np.arange(n) / FS)  # unbalance: a shaft line, not a fault
     return x + noise * rng.standard_normal(n)
 
 
@@ -154,3 +154,15 @@ def test_diagnose_block_carries_the_block_metadata():
     assert d.fault == "outer_race"
     assert d.provenance["channel"] == "pump3.de.accel_x" and d.provenance["seq"] == 7
     assert d.provenance["t0_ns"] == 1_700_000_000_000_000_000
+
+
+def test_fast_fault_without_impulsiveness_uses_the_wide_band():
+    # At 3600 rpm BPFO = 215 Hz: rings decaying at 375 1/s overlap into a periodic signal whose spectral
+    # kurtosis is ≤ 0 everywhere, so the largest-SK band is noise; the diagnosis must notice and
+    # demodulate the whole band above the lines.
+    fr = 60.0
+    f = defect_frequencies(G, fr)
+    x = fault_signal(f.bpfo, seconds=1.0, fres=3000.0, decay=375.0, noise=0.3, fr=fr)
+    d = diagnose_signal(x, FS, G, fr)
+    assert d.provenance["band_rule"].startswith("wide")
+    assert d.fault == "outer_race", d.reason

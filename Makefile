@@ -17,7 +17,7 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 run: $(STAMP)
-	$(BIN)/bearing-monitor demo
+	$(BIN)/bearing-monitor run --embedded $(if $(DURATION),--duration $(DURATION))
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q

@@ -294,6 +294,8 @@ class Daemon:
                 continue
             if self.state == "degraded":
                 log.warning("transport %s recovered", self.config.transport.kind)
+            else:
+                log.info("ingesting %d channels over %s", len(self.by_key), self.config.transport.kind)
             self.state, backoff = "running", 0.5
             try:
                 self._pump()

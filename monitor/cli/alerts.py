@@ -21,6 +21,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     import json
     import signal
+    import sys
     import time
 
     from monitor.cli._output import print_json
@@ -36,6 +37,7 @@ def run(args: argparse.Namespace) -> int:
     n = 0
     with make_transport("zenoh", zenoh_options(args)) as t:
         t.subscribe(args.key_expr)
+        print(f"bearing-monitor alerts: subscribed to {args.key_expr}", file=sys.stderr, flush=True)
         if args.current:
             for key, payload in t.query("plant/**/bearing-monitor/alerts", timeout=2.0):
                 for state in json.loads(payload):

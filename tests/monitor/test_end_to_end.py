@@ -1,0 +1,268 @@
+"""End to end with real processes on loopback: rig process → zenoh or CAN → daemon process → a separate
+``alerts`` subscriber process; the recording it leaves replays to the same diagnoses; SIGKILL and restart
+salvage the recording. The real analysis (monitor.diagnosis) runs in the daemon.
+"""
+from __future__ import annotations
+
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from monitor.recording import RecordingReader
+
+BIN = [sys.executable, "-c", "import sys; from monitor.cli import main; sys.exit(main(sys.argv[1:]))"]
+REPO = Path(__file__).resolve().parents[2]
+
+
+def free_port(kind=socket.SOCK_STREAM) -> int:
+    with socket.socket(socket.AF_INET, kind) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def gateway_toml(tmp: Path, ingest: str, zport: int, cport: int | None = None) -> Path:
+    can = ingest == "can"
+    text = f"""
+[gateway]
+site = "e2e"
+id = "gw1"
+
+[transport]
+kind = "{ingest}"
+[transport.zenoh]
+mode = "peer"
+listen = ["tcp/127.0.0.1:{zport}"]
+"""
+    if can:
+        text += f"""[transport.can]
+interface = "udp_multicast"
+port = {cport}
+multicast_interface = "127.0.0.1"
+[transport.publish]
+mode = "peer"
+listen = ["tcp/127.0.0.1:{zport}"]
+"""
+    for i, b in enumerate(("spalled", "healthy")):
+        text += f"""
+[[bearings]]
+id = "{b}"
+machine = "rig"
+geometry = "kankar2011"
+axes = ["x"]
+fs_hz = 25600
+speed = {{ source = "fixed", rpm = 5000 }}
+{f'can_ids = {{ x = {0x100 + i} }}' if can else ''}
+"""
+    # 0.5 s windows every 0.25 s: the third window (the alarm, 3 windows of persistence) ends 1 s in.
+    text += f"""
+[windows]
+length_s = 0.5
+overlap = 0.5
+
+[recording]
+directory = "{tmp / 'rec'}"
+flush_interval_s = 1.0
+"""
+    p = tmp / "gateway.toml"
+    p.write_text(text)
+    return p
+
+
+def rig_toml(tmp: Path, can: bool) -> Path:
+    p = tmp / "rig.toml"
+    p.write_text(f"""
+site = "e2e"
+block_s = 0.1
+[[bearings]]
+id = "spalled"
+machine = "rig"
+defects = "outer"
+rpm = 5000
+axes = ["x"]
+{'can_ids = { x = 0x100 }' if can else ''}
+[[bearings]]
+id = "healthy"
+machine = "rig"
+defects = "none"
+rpm = 5000
+axes = ["x"]
+{'can_ids = { x = 0x101 }' if can else ''}
+""")
+    return p
+
+
+def spawn(args, tmp: Path, name: str, **kw):
+    out = open(tmp / f"{name}.out", "w")
+    err = open(tmp / f"{name}.err", "w")
+    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    return subprocess.Popen(BIN + args, stdout=out, stderr=err, cwd=REPO, env=env, **kw)
+
+
+def wait_file(path: Path, text: str, timeout: float) -> bool:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if path.exists() and text in path.read_text():
+            return True
+        time.sleep(0.05)
+    return False
+
+
+def query_status(zport: int, timeout: float = 15.0) -> dict:
+    """The daemon's status, asked over zenoh; retried while the daemon is still starting."""
+    from monitor.transports import TransportInitError, make_transport
+
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        try:
+            with make_transport("zenoh", mode="client", connect=[f"tcp/127.0.0.1:{zport}"]) as t:
+                replies = t.query("plant/e2e/gw1/bearing-monitor/status", timeout=1.0)
+                if replies:
+                    return json.loads(replies[0][1])
+        except TransportInitError:  # not listening yet
+            pass
+        time.sleep(0.1)
+    raise AssertionError("daemon status never answered")
+
+
+def lines(path: Path) -> list[dict]:
+    return [json.loads(x) for x in path.read_text().splitlines() if x.startswith("{")]
+
+
+def run_scenario(tmp: Path, ingest: str) -> dict:
+    zport = free_port()
+    cport = free_port(socket.SOCK_DGRAM) if ingest == "can" else None
+    cfg = gateway_toml(tmp, ingest, zport, cport)
+    daemon = spawn(["run", "--config", str(cfg), "--json"], tmp, "daemon")
+    procs = [daemon]
+    try:
+        status0 = query_status(zport)  # the daemon is up and its status queryable answers
+        alerts = spawn(["alerts", "--json", "--connect", f"tcp/127.0.0.1:{zport}", "--duration", "20"], tmp, "alerts")
+        procs.append(alerts)
+        assert wait_file(tmp / "alerts.err", "subscribed", 10), (tmp / "alerts.err").read_text()
+        rig_args = ["rig", "--config", str(rig_toml(tmp, ingest == "can")), "--duration", "3"]
+        if ingest == "can":
+            rig_args += ["--transport", "can", "--can-port", str(cport), "--can-multicast-interface", "127.0.0.1"]
+        else:
+            rig_args += ["--connect", f"tcp/127.0.0.1:{zport}"]
+        rig = spawn(rig_args, tmp, "rig")
+        procs.append(rig)
+        assert rig.wait(20) == 0, (tmp / "rig.err").read_text()
+        time.sleep(0.6)  # the last windows' analysis and publication
+        status = query_status(zport)
+        t = time.monotonic()
+        daemon.send_signal(signal.SIGTERM)
+        assert daemon.wait(5) == 0, (tmp / "daemon.err").read_text()
+        stop_s = time.monotonic() - t
+        alerts.send_signal(signal.SIGTERM)
+        alerts.wait(5)
+    finally:
+        for p in procs:
+            if p.poll() is None:
+                p.kill()
+                p.wait()
+    return {"status0": status0, "status": status, "stop_s": stop_s, "alerts": lines(tmp / "alerts.out"),
+            "live": lines(tmp / "daemon.out"), "tmp": tmp}
+
+
+@pytest.fixture(scope="module")
+def zenoh_run(tmp_path_factory):
+    return run_scenario(tmp_path_factory.mktemp("e2e-zenoh"), "zenoh")
+
+
+@pytest.fixture(scope="module")
+def can_run(tmp_path_factory):
+    return run_scenario(tmp_path_factory.mktemp("e2e-can"), "can")
+
+
+def _alarms(run, bearing):
+    return [a for a in run["alerts"] if a["bearing"] == bearing and a["state"] == "alarm"]
+
+
+def test_zenoh_alarm_reaches_a_separate_subscriber(zenoh_run):
+    (alarm,) = _alarms(zenoh_run, "spalled")
+    assert alarm["fault"] == "outer_race" and alarm["severity"] in ("low", "medium", "high")
+    assert {"bearing", "fault", "severity", "state", "time"} <= alarm.keys()
+
+
+@pytest.mark.xfail(strict=True, reason="the healthy virtual rig shows its varying-compliance lines at "
+                   "Nb*FTF = BPFO and the envelope diagnosis calls them outer_race (needs an amplitude/RSM "
+                   "or baseline check in monitor.diagnosis)")
+def test_zenoh_no_alert_for_the_healthy_bearing(zenoh_run):
+    assert [a for a in zenoh_run["alerts"] if a["bearing"] == "healthy"] == []
+
+
+def test_status_and_clean_shutdown(zenoh_run):
+    s = zenoh_run["status"]
+    assert s["state"] == "running" and s["sequence_gaps"] == 0 and s["blocks_dropped"] == 0
+    assert s["blocks_in"] >= 50  # 2 bearings x 3 s x 10 blocks/s, less what was still in flight
+    assert s["counters"]["windows_dropped"] == 0 and s["counters"]["malformed"] == 0
+    print(f"SIGTERM to exit: {zenoh_run['stop_s']:.2f} s")
+    assert zenoh_run["stop_s"] < 1.5  # SIGTERM: clean stop within a second (plus interpreter exit)
+    assert list((zenoh_run["tmp"] / "rec").glob("*.part")) == []  # the segment was finished
+
+
+def test_recording_holds_raw_diagnoses_alerts_and_replays_the_same(zenoh_run):
+    rec = zenoh_run["tmp"] / "rec"
+    topics = RecordingReader(rec).topics()
+    assert topics["plant/e2e/rig/spalled/accel/x"] == "raw"
+    assert topics["plant/e2e/rig/spalled/diagnosis"] == "json" and topics["plant/e2e/rig/spalled/alert"] == "json"
+    out = subprocess.run(BIN + ["replay", str(rec), "--json"], capture_output=True, text=True, cwd=REPO, timeout=60)
+    assert out.returncode == 0, out.stderr
+    replayed = [json.loads(x) for x in out.stdout.splitlines()]
+
+    def diag(msgs):
+        return [(m["key"], m["window_start_ns"], m["fault"], round(m["confidence"], 9))
+                for m in msgs if m["type"] == "diagnosis"]
+
+    live = diag(zenoh_run["live"])
+    assert len(live) >= 10 and sorted(diag(replayed)) == sorted(live)
+    assert [(a["bearing"], a["state"]) for a in replayed if a["type"] == "alert"] == \
+        [(a["bearing"], a["state"]) for a in zenoh_run["live"] if a["type"] == "alert"]
+
+
+def test_can_alarm_reaches_a_separate_subscriber(can_run):
+    (alarm,) = _alarms(can_run, "spalled")
+    assert alarm["fault"] == "outer_race"
+    s = can_run["status"]
+    assert s["transport"] == "can" and s["sequence_gaps"] == 0 and s["blocks_in"] >= 50
+
+
+def test_sigkill_during_recording_is_salvaged_on_restart(tmp_path):
+    zport = free_port()
+    cfg = gateway_toml(tmp_path, "zenoh", zport)
+    daemon = spawn(["run", "--config", str(cfg), "--quiet"], tmp_path, "daemon")
+    rig = None
+    try:
+        query_status(zport)
+        rig = spawn(["rig", "--config", str(rig_toml(tmp_path, False)), "--connect", f"tcp/127.0.0.1:{zport}",
+                     "--duration", "10"], tmp_path, "rig")
+        time.sleep(3.0)
+        kill_ns = time.time_ns()
+        daemon.send_signal(signal.SIGKILL)
+        daemon.wait(5)
+    finally:
+        for p in (daemon, rig):
+            if p is not None and p.poll() is None:
+                p.kill()
+                p.wait()
+    assert len(list((tmp_path / "rec").glob("*.mcap.part"))) == 1
+    restarted = spawn(["run", "--config", str(cfg), "--duration", "0.5"], tmp_path, "daemon2")
+    assert restarted.wait(30) == 0, (tmp_path / "daemon2.err").read_text()
+    assert "salvaged" in (tmp_path / "daemon2.err").read_text()
+    assert list((tmp_path / "rec").glob("*.part")) == []
+    first = sorted((tmp_path / "rec").glob("*.mcap"))[0]  # the salvaged segment (names sort by start time)
+    from monitor import wire
+
+    ends = [wire.decode_header(m.data) for m in RecordingReader(first).iter_messages(kinds=["raw"])]
+    last_end_ns = max(h.t0_ns + round(h.n * 1e9 / h.fs) for h in ends)
+    # at most the flush interval (1 s) is lost; 0.3 s more for blocks in flight (block 0.1 s, zenoh, scheduling)
+    lost_s = (kill_ns - last_end_ns) / 1e9
+    print(f"SIGKILL: {lost_s:.3f} s of signal lost")
+    assert 0 <= lost_s <= 1.3

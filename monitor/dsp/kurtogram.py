@@ -89,14 +89,17 @@ def kurtogram_from_rfft(
             continue
         # complex64 halves the cost; the kurtosis needs ~3 significant digits. The inverse FFT runs at a
         # fast length ≥ m (zero padding only interpolates the envelope, it leaves the band unchanged).
-        bands = spec32[: nb * m].reshape(nb, m)
+        # Bands starting below min_low_hz are excluded anyway: transform only the rest of the level.
+        j0 = min(nb, int(math.ceil(min_low_hz / (m * df) - 1e-9))) if min_low_hz > 0 else 0
+        if j0 >= nb:
+            continue
+        bands = spec32[j0 * m: nb * m].reshape(nb - j0, m)
         c = sfft.ifft(bands, n=sfft.next_fast_len(m), axis=1)
         p = c.real * c.real + c.imag * c.imag
         mean_p = p.mean(axis=1, dtype=np.float64)
         with np.errstate(invalid="ignore", divide="ignore"):
             sk = np.einsum("ij,ij->i", p, p, dtype=np.float64) / p.shape[1] / (mean_p * mean_p) - 2.0
-        lows = np.arange(nb) * m * df
-        sk = np.where((lows >= min_low_hz) & np.isfinite(sk), sk, np.nan)
+        sk = np.concatenate([np.full(j0, np.nan), np.where(np.isfinite(sk), sk, np.nan)])
         levels.append(level)
         sks.append(sk)
         widths.append(width_hz)

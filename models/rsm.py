@@ -764,11 +764,11 @@ def format_report(s: FittedSurface) -> str:
     out.append(_table(rows, ["Source", "Sum of squares", "df", "Mean square", "F value", "p-value"], right={1, 2, 3, 4, 5}))
     out.append("")
     stats_rows = [
-        ("Std. dev.", _g(s.std_dev), "R²", _g(s.r2, ".6g")),
-        ("Mean", _g(s.mean_response), "Adjusted R²", _g(s.adj_r2, ".6g")),
+        ("Std. dev.", _g(s.std_dev), "R²", _g(s.r2, ".6f")),
+        ("Mean", _g(s.mean_response), "Adjusted R²", _g(s.adj_r2, ".6f")),
         ("C.V. %", _g(100 * s.std_dev / s.mean_response if s.std_dev and s.mean_response and s.transform == "none"
                       else None),
-         "Predicted R²", _g(s.pred_r2, ".6g")),
+         "Predicted R²", _g(s.pred_r2, ".6f")),
         ("PRESS", _g(s.press), "Residual df", str(s.df_residual)),
     ]
     out += [f"{a:<10} {b:>12}    {c:<13} {d:>10}" for a, b, c, d in stats_rows]

@@ -22,6 +22,9 @@ import numpy as np
 from simulator.errors import InputError
 
 
+MAX_SNR = 1e9
+
+
 @dataclass(frozen=True)
 class Line:
     """A matched spectral line.
@@ -165,7 +168,9 @@ def match_family(
             fl = local_floor(freqs_hz, amplitude, expected, half_width, search_hz + 2.0 * res)
         else:
             fl = float(floor[min(floor.size - 1, int(round(found / step)))])
-        snr = amp / fl if fl > 0 else (math.inf if amp > 0 else 0.0)
+        # A zero floor (a noise-free synthetic spectrum) caps the SNR at 1e9 (180 dB) so scores and JSON
+        # stay finite.
+        snr = min(amp / fl, MAX_SNR) if fl > 0 else (MAX_SNR if amp > 0 else 0.0)
         return Line(label, float(expected), found, amp, fl, float(snr))
 
     fund = line(f"{name}*1", f0_hz, max(tolerance * f0_hz, 1.5 * res))

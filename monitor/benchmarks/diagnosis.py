@@ -8,7 +8,8 @@ Both run in the same process on the same window, interleaved, median of repeats:
   envelope, on a band fixed in advance (what most tutorials and peers do, with no band selection at all).
 
 Figures: ``diagnosis_ms_51k2`` (DESIGN.md target ≤ 5 ms), ``plain_envelope_ms_51k2`` and their ratio
-``diagnosis_vs_plain_envelope`` (issue 2 target ≤ 2.0).
+``diagnosis_vs_plain_envelope`` (issue 2 target ≤ 2.0), medians of 30 interleaved runs; and the same
+as best-of-30 (``*_best``), which is steadier when other work shares the cores.
 """
 from __future__ import annotations
 
@@ -72,5 +73,9 @@ def run(progress) -> dict[str, float]:
         plain.append(t2 - t1)
     f_ms = 1e3 * float(np.median(full))
     p_ms = 1e3 * float(np.median(plain))
-    progress(f"full diagnosis {f_ms:.2f} ms, plain envelope {p_ms:.2f} ms (median of 30)")
-    return {"diagnosis_ms_51k2": f_ms, "plain_envelope_ms_51k2": p_ms, "diagnosis_vs_plain_envelope": f_ms / p_ms}
+    # Best-of figures too: on a shared machine the minimum is the reproducible one (timeit's advice).
+    f_best, p_best = 1e3 * min(full), 1e3 * min(plain)
+    progress(f"full diagnosis {f_ms:.2f} ms, plain envelope {p_ms:.2f} ms (median of 30); "
+             f"best {f_best:.2f} / {p_best:.2f} ms")
+    return {"diagnosis_ms_51k2": f_ms, "plain_envelope_ms_51k2": p_ms, "diagnosis_vs_plain_envelope": f_ms / p_ms,
+            "diagnosis_ms_51k2_best": f_best, "diagnosis_vs_plain_envelope_best": f_best / p_best}

@@ -34,7 +34,6 @@ def plot_all(sim: Simulation, report: DynamicsReport, directory: Path, *, stem: 
         for key, colour in (("VC", "C1"), ("BPFI", "C2"), ("2BSF", "C3")):
             ax.axvline(report.lines[key]["hz"], color=colour, lw=0.6, ls="--", label=key)
         ax.set_ylabel(f"{name}, g RMS")
-        ax.set_yscale("log")
         ax.legend(loc="upper right", fontsize=7)
     axes[0].set_title(f"{title}: spectrum of the rotor acceleration")
     axes[1].set_xlabel("frequency, Hz")

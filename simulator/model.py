@@ -122,6 +122,7 @@ def initial_state(params: RigParameters, *, sensor: bool, defects: np.ndarray, o
     fc = contact_force(xy, theta, defect_deflection(cage, shaft, spin, p0, defects), p0)
     fu = params.unbalance_kgm * omega ** 2 * np.array([math.cos(shaft), math.sin(shaft)])
     z[nm.S_AX], z[nm.S_AY] = (np.array([params.load_n, 0.0]) + fu - fc) / params.mass_kg
+    z[nm.S_AXP], z[nm.S_AYP] = z[nm.S_AX], z[nm.S_AY]  # no jerk estimate before the first step
     if sensor:
         p = pack_parameters(params, sensor=True)
         z[nm.S_HX], z[nm.S_HY] = fc / p[nm.P_KH]

@@ -9,8 +9,9 @@ Hertz force. Per step, with x₁ the unknown displacement at t + dt (Newmark 195
     R(x₁) = m·a₁ + c·v₁ + F_c(x₁, t₁) − F_ext(t₁) = 0
     J = (4m/dt² + 2c/dt)·I + K_t,   K_t = Σ_i n·K·δ_i^{n−1} [cos², cs; cs, sin²]   (analytic Hertz tangent)
 
-solved by Newton with the 2×2 system inverted in closed form. The scheme is unconditionally stable and
-second order; for a linear undamped system it conserves energy exactly (tested).
+solved by Newton with the 2×2 system inverted in closed form, from a third-order predictor, stopping when
+the next correction is provably below the tolerance (see `integrate`). The scheme is unconditionally
+stable and second order; for a linear undamped system it conserves energy exactly (tested).
 
 Hot-loop choices (measured, see docs/rig.md): at constant speed the cos/sin of the cage and shaft angles
 advance by a rotation recurrence (no libm call per step; renormalised every step, carried in the state so
@@ -43,7 +44,9 @@ S_HX, S_HY, S_HVX, S_HVY, S_HAX, S_HAY = range(6, 12)
 S_SHAFT, S_CAGE, S_SPIN, S_ITER, S_STEPS = range(12, 17)
 # cos/sin of the cage and shaft angles, advanced by rotation recurrences at constant speed.
 S_CC, S_SC, S_CSH, S_SSH = range(17, 21)
-N_STATE = 21
+# Rotor acceleration one step earlier (for the third-order Newton predictor).
+S_AXP, S_AYP = range(21, 23)
+N_STATE = 23
 
 # Output columns, one row per output sample.
 O_X, O_Y, O_VX, O_VY, O_AX, O_AY, O_HAX, O_HAY, O_SHAFT, O_CAGE = range(10)
@@ -125,6 +128,11 @@ def integrate(z, p, defects, n_out, k_sub, dt, omega0, alpha, out):
     cc, sc, csh, ssh = z[S_CC], z[S_SC], z[S_CSH], z[S_SSH]
 
     x, y, vx, vy, ax, ay = z[S_X], z[S_Y], z[S_VX], z[S_VY], z[S_AX], z[S_AY]
+    axp, ayp = z[S_AXP], z[S_AYP]
+    # Newton stops when the next correction is provably below tol: Kt ⪰ 0 makes |J⁻¹| ≤ 1/j0, and the
+    # Hertz remainder |f(δ+e) − f(δ) − f'(δ)e| ≤ 1.5·K·|e|^{3/2} for every δ (contact onset included),
+    # so after an update e the residual left is ≤ Nb·1.5·K·e^{3/2} and the next update ≤ that / j0.
+    remainder = 1.5 * nb * kh_ertz / j0
     hx, hy, hvx, hvy, hax, hay = z[S_HX], z[S_HY], z[S_HVX], z[S_HVY], z[S_HAX], z[S_HAY]
     shaft, cage, spin = z[S_SHAFT], z[S_CAGE], z[S_SPIN]
     iters = 0
@@ -194,8 +202,9 @@ def integrate(z, p, defects, n_out, k_sub, dt, omega0, alpha, out):
             uy = c2 * y + vy
             rhs_x = m * bx + c * ux + fx
             rhs_y = m * by + c * uy + fy
-            x1 = x + dt * vx + 0.5 * dt * dt * ax
-            y1 = y + dt * vy + 0.5 * dt * dt * ay
+            # Predictor: Taylor to third order, the jerk from the last two accelerations.
+            x1 = x + dt * vx + dt * dt * (0.5 * ax + (ax - axp) / 6.0)
+            y1 = y + dt * vy + dt * dt * (0.5 * ay + (ay - ayp) / 6.0)
             fcx = 0.0
             fcy = 0.0
             for _it in range(MAX_NEWTON):
@@ -229,8 +238,14 @@ def integrate(z, p, defects, n_out, k_sub, dt, omega0, alpha, out):
                 x1 += dx
                 y1 += dy
                 iters += 1
-                if abs(dx) + abs(dy) <= tol:
+                e = abs(dx) + abs(dy)
+                if e <= tol or (sqrt_law and remainder * e * math.sqrt(e) <= tol):
                     break
+            # Contact force at the accepted x1 (for the housing), to first order in the last update.
+            fcx += kxx * dx + kxy * dy
+            fcy += kxy * dx + kyy * dy
+            axp = ax
+            ayp = ay
             ax = c4 * x1 - bx
             ay = c4 * y1 - by
             vx = c2 * x1 - ux
@@ -264,6 +279,7 @@ def integrate(z, p, defects, n_out, k_sub, dt, omega0, alpha, out):
         out[j, O_CAGE] = cage
 
     z[S_X], z[S_Y], z[S_VX], z[S_VY], z[S_AX], z[S_AY] = x, y, vx, vy, ax, ay
+    z[S_AXP], z[S_AYP] = axp, ayp
     z[S_HX], z[S_HY], z[S_HVX], z[S_HVY], z[S_HAX], z[S_HAY] = hx, hy, hvx, hvy, hax, hay
     z[S_SHAFT], z[S_CAGE], z[S_SPIN] = shaft, cage, spin
     z[S_CC], z[S_SC], z[S_CSH], z[S_SSH] = cc, sc, csh, ssh

@@ -122,3 +122,21 @@ def test_energy_conserved_undamped_unforced_linearised():
     # Average-acceleration Newmark conserves the energy of a linear undamped system exactly; what is
     # left is rounding over 10⁴ steps (~1e-12 relative). The oscillating part of the energy is ~50 %.
     assert np.abs(e / e0 - 1).max() < 1e-9
+
+
+def test_newton_stopping_rule_bounds_the_error():
+    # The default tolerance (1e-14 m) accepts most steps after one Newton update, on the Hertz remainder
+    # bound; a 1e-20 m tolerance forces full convergence. The two runs must agree to ~the tolerance
+    # (errors of 1e-14 m per step, damped by the dynamics, stay below 1e-12 m over 2000 steps).
+    p = RigParameters()
+    defects = (Defect(kind="outer"), Defect(kind="ball"))
+    table = pack_defects(defects, p.bearing)
+    runs = []
+    for tol in (None, 1e-20):
+        pk = pack_parameters(p, sensor=False, newton_tol_m=tol)
+        z = initial_state(p, sensor=False, defects=table, omega=OMEGA)
+        out = np.empty((500, nm.N_OUT))
+        nm.integrate(z, pk, table, 500, 4, 1e-5, OMEGA, 0.0, out)
+        runs.append((out[:, :2], z[nm.S_ITER] / z[nm.S_STEPS]))
+    assert np.abs(runs[0][0] - runs[1][0]).max() < 1e-12
+    assert runs[0][1] < 1.2 < runs[1][1]  # the rule does save the second iteration

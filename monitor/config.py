@@ -199,7 +199,9 @@ class LimitsSection(_Model):
 
     analysis_queue_windows: int = Field(64, ge=1, le=100_000, description="windows waiting for analysis")
     ingest_queue_messages: int = Field(8192, ge=1, le=1_000_000, description="transport inbox capacity")
-    analysis_workers: int = Field(1, ge=1, le=64)
+    analysis_workers: int = Field(1, ge=1, le=64, description="analysis threads (each runs one window at a time)")
+    analysis_processes: int = Field(0, ge=0, le=64, description="run the analysis in this many worker processes "
+                                    "(0: in the analysis threads; >0 takes the analysis off the ingest's GIL)")
     max_block_samples: int = Field(1 << 20, ge=1, le=1 << 22)
 
 

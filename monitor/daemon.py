@@ -51,6 +51,15 @@ def default_analyse(samples, fs, geometry, shaft_hz, *, provenance=None):
     return diagnose_signal(samples, fs, geometry, shaft_hz, provenance=provenance)
 
 
+def _warm_worker() -> int:
+    """Run in each analysis process at start-up: import the analysis so the first window is not slow."""
+    import os
+
+    import monitor.diagnosis  # noqa: F401
+
+    return os.getpid()
+
+
 class WindowBuffer:
     """Consecutive samples of one channel cut into windows of ``length`` samples every ``hop`` samples.
 
@@ -180,7 +189,7 @@ class Daemon:
         self.publisher: Transport | None = None
         self._own_publisher = False
         self.recorder = None
-        self._transport_generation = 0
+        self._pool = None
         for b in config.bearings:
             self.engine.machine(keys.bearing_prefix(self.site, b.machine, b.id), bearing=b.id, machine=b.machine,
                                 site=self.site)
@@ -200,8 +209,20 @@ class Daemon:
                 flush_interval_s=r.flush_interval_s, compression=r.compression)
             for path in self.recorder.stats.salvaged:
                 log.warning("salvaged an interrupted recording: %s", path)
+        if cfg.limits.analysis_processes:
+            import multiprocessing
+            from concurrent.futures import ProcessPoolExecutor
+
+            # spawn, not fork: forking a process that runs zenoh's threads can inherit a held lock.
+            self._pool = ProcessPoolExecutor(cfg.limits.analysis_processes,
+                                             mp_context=multiprocessing.get_context("spawn"))
+            # Start every worker now (fail fast, and keep start-up cost out of the first windows' latency).
+            for f in [self._pool.submit(_warm_worker) for _ in range(cfg.limits.analysis_processes)]:
+                f.result(timeout=60)
         self._threads.append(threading.Thread(target=self._ingest_loop, name="ingest", daemon=True))
-        for i in range(cfg.limits.analysis_workers):
+        workers = max(cfg.limits.analysis_workers, cfg.limits.analysis_processes)
+        self._workers = workers
+        for i in range(workers):
             self._threads.append(threading.Thread(target=self._analysis_loop, name=f"analysis-{i}", daemon=True))
         for t in self._threads:
             t.start()
@@ -228,7 +249,7 @@ class Daemon:
         if self._stop.is_set():
             return
         self._stop.set()
-        for _ in range(self.config.limits.analysis_workers):
+        for _ in range(getattr(self, "_workers", 0)):
             try:
                 self._queue.put_nowait(_STOP)
             except queue.Full:
@@ -237,6 +258,8 @@ class Daemon:
         for t in self._threads:
             t.join(max(0.0, deadline - time.monotonic()))
         self.state = "stopped"
+        if self._pool is not None:
+            self._pool.shutdown(wait=False, cancel_futures=True)
         if self.recorder is not None:
             self.recorder.close()
         self._close_transports()
@@ -442,7 +465,10 @@ class Daemon:
         if shaft_hz is None:
             raise BearingMonitorError(f"{w.key}: no shaft speed yet")
         prov = {"key": w.key, "window_start_ns": w.t0_ns, "window_end_ns": w.t_end_ns}
-        d = self.analyse(w.samples, w.fs, b.bearing_geometry, shaft_hz, provenance=prov)
+        if self._pool is not None:
+            d = self._pool.submit(self.analyse, w.samples, w.fs, b.bearing_geometry, shaft_hz, provenance=prov).result()
+        else:
+            d = self.analyse(w.samples, w.fs, b.bearing_geometry, shaft_hz, provenance=prov)
         self.counters["windows_analysed"] += 1
         body = d.model_dump(mode="json") if hasattr(d, "model_dump") else dict(d)
         msg = {"bearing": b.id, "machine": b.machine, "site": self.site, "axis": w.axis, "key": w.key,

@@ -10,4 +10,5 @@ from __future__ import annotations
 SUITES = [
     "monitor.benchmarks.diagnosis",
     "monitor.benchmarks.rig",
+    "monitor.benchmarks.streaming",
 ]

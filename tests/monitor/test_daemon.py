@@ -183,3 +183,21 @@ def test_unreachable_transport_is_retried_with_back_off_then_recovers(tmp_path):
             assert wait_for(lambda: d.state == "running", 8)  # back-off 0.5, 1, 2, 4 s
     finally:
         d.stop()
+
+
+def test_analysis_in_worker_processes(tmp_path):
+    """limits.analysis_processes moves the analysis off the ingest's interpreter; results are the same."""
+    cfg = config(tmp_path, "daemon-procs", limits={"analysis_processes": 1})
+    events = []
+    d = Daemon(cfg, analyse=rms_analyse, on_event=lambda k, m: events.append((k, m))).start()
+    try:
+        assert d.wait_ready()
+        with make_transport("virtual", channel="daemon-procs") as tx:
+            for seq in range(20):  # 1 s: windows of 0.2 s every 0.1 s -> 9
+                tx.send(SPALLED, block(seq, 5.0))
+            assert wait_for(lambda: d.counters["windows_analysed"] == 9, 20)
+    finally:
+        d.stop()
+    diags = [m for k, m in events if k == "diagnosis"]
+    assert {m["fault"] for m in diags} == {"outer_race"} and len(diags) == 9
+    assert [m["state"] for k, m in events if k == "alert"] == ["alarm"]

@@ -1,0 +1,242 @@
+"""Streaming service figures (issue 6), each measured in this run on this machine.
+
+- ``wire_decode_mb_per_s`` / ``wire_encode_mb_per_s``: raw-block codec on 0.1 s blocks at 51.2 kHz (int16).
+- ``zenoh_msgs_per_s_10kb``: 10 KiB raw blocks from a publisher *process* to a subscriber session of this
+  process over loopback TCP (publisher congestion control BLOCK: nothing dropped).
+- ``ingest_channels_51k2``: how many 51.2 kHz channels (0.1 s blocks, 10 per second) the daemon's ingest
+  path sustains — wire validation, sequence checks, MCAP recording (zstd), windowing — measured as the
+  unpaced rate of `Daemon.handle` in its single ingest thread combined with the zenoh receive rate above
+  as if both ran serially on one interpreter (they share the GIL): ``1 / (1/handle + 1/zenoh) / 10``. Analysis is not part of it (its windows are queued and,
+  under overload, dropped and counted: ingest never waits for analysis).
+- ``alert_latency_p99_ms``: 16 channels published in real time by another process; for every window,
+  the time from the window's end (the wall clock of its last sample) to the arrival of its diagnosis in a
+  third process (the alert of a window takes the same path one state-machine step later).
+- ``replay_realtime_factor``: `bearing-monitor replay` code path (MCAP reader → daemon → full diagnosis,
+  1 s windows, 50 % overlap) on 20 s of one 25.6 kHz rig channel: signal seconds per wall second.
+"""
+from __future__ import annotations
+
+import json
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+
+NAME = "streaming service (wire, zenoh, daemon ingest, alert latency, replay)"
+
+FS = 51_200.0
+BLOCK = 5_120  # 0.1 s
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+_PUBLISHER = r"""
+import sys, time, numpy as np
+from monitor import wire
+from monitor.transports import make_transport
+ep, n, channels, realtime, fs, block = sys.argv[1], int(sys.argv[2]), int(sys.argv[3]), sys.argv[4] == "1", float(sys.argv[5]), int(sys.argv[6])
+rng = np.random.default_rng(0)
+keys = [f"plant/bench/m{c // 4}/b{c % 4}/accel/x" for c in range(channels)]
+with make_transport("zenoh", mode="peer", connect=[ep]) as t:
+    t.wait_ready(keys[0], 10.0)
+    t.wait_ready(keys[-1], 10.0)
+    start_ns = time.time_ns()
+    start = time.monotonic()
+    for seq in range(n):
+        t0 = start_ns + round(seq * block * 1e9 / fs)
+        # fresh noise per block: a repeated block would be a periodic signal with lines at 1/block_s
+        payload = wire.encode_array(rng.normal(size=block), fs, t0, seq, scale=1e-3)
+        if realtime:  # a sensor sends a block once its last sample exists
+            delay = start + (seq + 1) * block / fs - time.monotonic()
+            if delay > 0:
+                time.sleep(delay)
+        for k in keys:
+            t.send(k, payload)
+    time.sleep(0.5)
+"""
+
+_SUBSCRIBER = r"""
+import json, sys, time
+from monitor.transports import make_transport
+ep, expect = sys.argv[1], int(sys.argv[2])
+lat = []
+with make_transport("zenoh", mode="client", connect=[ep]) as t:
+    t.subscribe("plant/**/diagnosis")
+    print("ready", flush=True)
+    deadline = time.monotonic() + 60
+    while len(lat) < expect and time.monotonic() < deadline:
+        m = t.recv(1.0)
+        if m is not None:
+            lat.append((m.recv_ns - json.loads(m.payload)["window_end_ns"]) / 1e6)
+print(json.dumps(lat), flush=True)
+"""
+
+
+def _codec(progress) -> dict[str, float]:
+    import numpy as np
+
+    from monitor import wire
+
+    x = np.random.default_rng(0).normal(size=BLOCK)
+    p = wire.encode_array(x, FS, 0, 0)
+    n = 3000
+    t = time.perf_counter()
+    for i in range(n):
+        wire.encode_array(x, FS, 0, i)
+    enc = time.perf_counter() - t
+    t = time.perf_counter()
+    for _ in range(n):
+        wire.decode(p)
+    dec = time.perf_counter() - t
+    progress(f"wire: encode {n / enc:.0f} blocks/s, decode {n / dec:.0f} blocks/s ({len(p)} B)")
+    return {"wire_encode_mb_per_s": n * len(p) / enc / 1e6, "wire_decode_mb_per_s": n * len(p) / dec / 1e6}
+
+
+def _zenoh_rate(progress) -> float:
+    from monitor.transports import make_transport
+
+    ep = f"tcp/127.0.0.1:{_free_port()}"
+    n, channels = 1000, 4
+    with make_transport("zenoh", mode="peer", listen=[ep], queue_size=100_000) as rx:
+        rx.subscribe("plant/**")
+        proc = subprocess.Popen([sys.executable, "-c", _PUBLISHER, ep, str(n), str(channels), "0", str(FS), str(BLOCK)])
+        got, t_first = 0, None
+        while got < n * channels:
+            m = rx.recv(10.0)
+            if m is None:
+                break
+            if t_first is None:
+                t_first = time.perf_counter()
+            got += 1
+        dt = time.perf_counter() - t_first
+        proc.wait(30)
+        dropped = rx.stats.dropped
+    rate = (got - 1) / dt
+    progress(f"zenoh: {got} messages of {2 * BLOCK + 48} B from another process at {rate:.0f}/s, {dropped} dropped")
+    return rate
+
+
+def _ingest_rate(progress) -> float:
+    import numpy as np
+
+    from monitor import wire
+    from monitor.config import load_config
+    from monitor.daemon import Daemon
+
+    channels = 64
+    with tempfile.TemporaryDirectory() as tmp:
+        cfg = load_config(data={
+            "gateway": {"site": "bench"}, "transport": {"kind": "virtual", "virtual": {"channel": "bench-ingest"}},
+            "bearings": [{"id": f"b{c % 4}", "machine": f"m{c // 4}", "geometry": "6205", "fs_hz": FS,
+                          "speed": {"source": "fixed", "rpm": 1800}} for c in range(channels)],
+            "limits": {"analysis_queue_windows": 1}, "recording": {"directory": tmp}}, environ={})
+        d = Daemon(cfg, analyse=lambda *a, **k: None)  # windows are cut and queued, not analysed
+        d.recorder = None
+        from monitor.recording import Recorder
+
+        d.recorder = Recorder(tmp, metadata=cfg.recording_metadata())
+        rng = np.random.default_rng(1)
+        keys = list(d.by_key)
+        seconds = 3
+        # distinct noise for every block of every channel: identical blocks would let zstd cheat
+        payloads = [[wire.encode_array(rng.normal(size=BLOCK), FS, 10**18 + round(s * BLOCK * 1e9 / FS), s,
+                                       scale=1e-3) for _ in keys] for s in range(seconds * 10)]
+        t = time.perf_counter()
+        n = 0
+        for s in range(seconds * 10):
+            for k, p in zip(keys, payloads[s]):
+                d.handle(k, p)
+                n += 1
+        dt = time.perf_counter() - t
+        d.recorder.close()
+        size = sum(f.stat().st_size for f in __import__("pathlib").Path(tmp).glob("*.mcap"))
+    rate = n / dt
+    progress(f"ingest: {n} blocks ({channels} ch x {seconds} s) handled + recorded at {rate:.0f} blocks/s, "
+             f"{size / 1e6:.1f} MB written")
+    return rate
+
+
+def _latency(progress) -> float:
+    import numpy as np
+
+    from monitor.config import load_config
+    from monitor.daemon import Daemon
+
+    channels, seconds = 16, 6
+    ep = f"tcp/127.0.0.1:{_free_port()}"
+    with tempfile.TemporaryDirectory() as tmp:
+        cfg = load_config(data={
+            "gateway": {"site": "bench"}, "transport": {"kind": "zenoh", "zenoh": {"mode": "peer", "listen": [ep]}},
+            "bearings": [{"id": f"b{c % 4}", "machine": f"m{c // 4}", "geometry": "6205", "fs_hz": FS,
+                          "speed": {"source": "fixed", "rpm": 1800}} for c in range(channels)],
+            "windows": {"length_s": 1.0, "overlap": 0.0},
+            "limits": {"analysis_processes": 2}, "recording": {"directory": tmp}}, environ={})
+        d = Daemon(cfg).start()
+        d.wait_ready()
+        expect = channels * (seconds - 1)
+        sub = subprocess.Popen([sys.executable, "-c", _SUBSCRIBER, ep, str(expect)], stdout=subprocess.PIPE, text=True)
+        sub.stdout.readline()
+        time.sleep(0.5)
+        pub = subprocess.Popen([sys.executable, "-c", _PUBLISHER, ep, str(seconds * 10), str(channels), "1", str(FS), str(BLOCK)])
+        pub.wait(60)
+        out = sub.communicate(timeout=60)[0]
+        d.stop()
+    lat = np.array(json.loads(out.strip().splitlines()[-1]))
+    p99 = float(np.percentile(lat, 99)) if lat.size else float("nan")
+    progress(f"latency: {lat.size} windows of {channels} channels, p50 {np.median(lat):.1f} ms, p99 {p99:.1f} ms, "
+             f"windows dropped {d.counters['windows_dropped']}")
+    return p99
+
+
+def _replay(progress) -> float:
+    from monitor import wire
+    from monitor.cli.replay import replay_config
+    from monitor.config import load_config
+    from monitor.daemon import Daemon
+    from monitor.recording import Recorder
+    from simulator.defects import Defect
+    from simulator.rig import Rig
+
+    seconds, fs = 20, 25_600.0
+    rig = Rig(defects=[Defect(kind="outer")], rpm=5000, fs=fs, sensor=True)
+    with tempfile.TemporaryDirectory() as tmp:
+        meta = load_config(data={"gateway": {"site": "bench"}, "transport": {"kind": "virtual"},
+                                 "bearings": [{"id": "b", "machine": "m", "geometry": "kankar2011", "axes": ["x"],
+                                               "fs_hz": fs, "speed": {"source": "fixed", "rpm": 5000}}]},
+                           environ={}).recording_metadata()
+        with Recorder(tmp, metadata=meta) as rec:
+            for s in range(seconds * 10):
+                b = rig.read(2560)
+                rec.write_raw("plant/bench/m/b/accel/x", wire.encode_array(b.accel_ms2[:, 0], fs, 10**18 + s * 10**8, s))
+        cfg = load_config(data=replay_config(tmp, "max"), environ={})
+        d = Daemon(cfg, backpressure=True)
+        t = time.perf_counter()
+        d.start()
+        d.finished.wait(120)
+        d.drain()
+        dt = time.perf_counter() - t
+        d.stop()
+    factor = seconds / dt
+    progress(f"replay: {seconds} s of one 25.6 kHz channel, {d.counters['windows_analysed']} windows in {dt:.2f} s "
+             f"({factor:.0f}x real time)")
+    return factor
+
+
+def run(progress) -> dict[str, float]:
+    import logging
+
+    logging.getLogger("bearing_monitor.daemon").setLevel(logging.ERROR)  # alerts of the load are not news
+    out = _codec(progress)
+    zrate = _zenoh_rate(progress)
+    irate = _ingest_rate(progress)
+    out["zenoh_msgs_per_s_10kb"] = zrate
+    out["ingest_blocks_per_s_51k2"] = irate
+    out["ingest_channels_51k2"] = 1.0 / (1.0 / zrate + 1.0 / irate) / 10.0
+    out["alert_latency_p99_ms"] = _latency(progress)
+    out["replay_realtime_factor"] = _replay(progress)
+    return out

@@ -16,6 +16,7 @@ from simulator.errors import BearingMonitorError
 # Sub-command modules in the order `--help` lists them.
 COMMAND_MODULES = [
     "monitor.cli.freqs",
+    "monitor.cli.report",
     "monitor.cli.router",
     "monitor.cli.rsm",
     "monitor.cli.bench",

@@ -137,7 +137,7 @@ class DynamicsReport:
     spectrum_g: np.ndarray  # (n_f, 2), g RMS
     lines: dict[str, dict]  # name -> {"hz", "x_g", "y_g"}
     dominant: list[dict]  # per axis: {"hz", "g"} of the largest line (5 Hz–fs/2)
-    dominant_low: list[dict]  # per axis, below 1 kHz (the range of the paper's spectra)
+    dominant_low: list[dict]  # per axis, the largest line between 5 Hz and 1 kHz
     rms_g: list[float]
     section: np.ndarray
     motion: MotionClass

@@ -134,7 +134,7 @@ def run(args: argparse.Namespace) -> int:
     else:
         print(f"{label}: {summary['duration_s']:g} s at {sim.fs:g} Hz (dt {sim.dt:.3g} s) -> {out}")
         print(f"RMS x {summary['rms_g'][0]:.4g} g, y {summary['rms_g'][1]:.4g} g; "
-              f"{summary['realtime_factor']:.0f}x real time")
+              f"{summary['realtime_factor']:.0f}x real time including start-up")
         for p in plots:
             print(f"plot: {p}")
     return 0

@@ -337,3 +337,26 @@ def _from_leaves(path: Path, leaves: dict[str, np.ndarray], channel: str | int |
         rpm = 60.0 * scalars[f"{parent}.rate"]
     return Recording(signals[name], _need_fs(rate, path, "this MATLAB file"), name, tuple(names), rpm,
                      metadata={"format": "mat"})
+
+
+# ---------------------------------------------------------------- MCAP (bearing-monitor recordings)
+
+@register_reader(".mcap")
+def read_mcap(path: Path, channel: str | int | None, fs: float | None) -> Recording:
+    """A recording of ``bearing-monitor run``: one raw-block channel (dotted id, e.g. ``rig.de.accel_x``)
+    concatenated, with the bearing and speed from the recording's metadata record (`monitor.recording`)."""
+    from monitor.keys import parse_raw_key
+    from monitor.recording import KIND_RAW, RecordingReader, load_signal
+
+    topics = sorted(t for t, k in RecordingReader(path).topics().items() if k == KIND_RAW)
+    names = [parse_raw_key(t).channel for t in topics]
+    name = _pick(names, channel, path)
+    block, info = load_signal(path, name)
+    meta = info["metadata"]
+    bearing = next((b for b in meta.get("bearings", []) if info["topic"] in b.get("keys", [])), {})
+    speed = bearing.get("speed") or {}
+    rpm = float(speed["rpm"]) if speed.get("source") == "fixed" and speed.get("rpm") else None
+    extra = {"bearing": bearing["geometry"]} if bearing.get("geometry") else {}
+    return Recording(block.samples, float(fs or block.fs), name, tuple(names), rpm,
+                     metadata={"format": "mcap", "topic": info["topic"], "blocks": info["blocks"],
+                               "sequence_gaps": info["sequence_gaps"], **extra})

@@ -89,9 +89,12 @@ def test_segments_rotate_by_size_and_retention_keeps_the_total_bounded(tmp_path)
 def test_segments_rotate_by_age(tmp_path):
     with Recorder(tmp_path, segment_max_age_s=0.2) as rec:
         rec.write_raw(KEY, block(0))
-        time.sleep(0.45)  # the flusher thread rotates within a quarter of the flush interval after 0.2 s
+        # the flusher thread (every 0.25 s) rotates the 0.2 s old segment; 0.8 s leaves room for a loaded machine
+        time.sleep(0.8)
         rec.write_raw(KEY, block(1))
-    assert len(list(tmp_path.glob("*.mcap"))) == 2
+    files = sorted(tmp_path.glob("*.mcap"))
+    per_file = [[wire.decode_header(m.data).seq for m in RecordingReader(p).iter_messages()] for p in files]
+    assert [s for f in per_file for s in f] == [0, 1] and [0] in per_file and [1] in per_file
 
 
 RECORDER_SCRIPT = r"""
@@ -172,3 +175,26 @@ def test_load_signal_concatenates_a_channel(tmp_path):
     assert info["metadata"]["bearings"][0]["geometry"] == "6205" and info["blocks"] == 4
     with pytest.raises(Exception, match="no channel"):
         load_signal(tmp_path, channel="nope")
+
+
+def test_mcap_file_reader_for_diagnose(tmp_path):
+    """`read_recording` (the `diagnose` readers) reads our recordings: channel by dotted id or index,
+    fs from the blocks, bearing and fixed speed from the metadata record."""
+    from monitor.config import load_config
+    from monitor.readers import read_recording
+
+    cfg = load_config(data={"gateway": {"site": "site1"}, "transport": {"kind": "virtual"},
+                            "bearings": [{"id": "de", "machine": "pump3", "geometry": "6205", "axes": ["x", "y"],
+                                          "speed": {"source": "fixed", "rpm": 1797}}]}, environ={})
+    with Recorder(tmp_path, metadata=cfg.recording_metadata()) as rec:
+        for s in range(3):
+            rec.write_raw(KEY, block(s))
+            rec.write_raw("plant/site1/pump3/de/accel/y", block(100 + s))
+    (path,) = tmp_path.glob("*.mcap")
+    r = read_recording(path)
+    assert r.channels == ("pump3.de.accel_x", "pump3.de.accel_y") and r.channel == "pump3.de.accel_x"
+    assert (r.fs, r.rpm, r.metadata["bearing"], r.samples.size) == (FS, 1797.0, "6205", 3 * N)
+    y = read_recording(path, channel="1")
+    np.testing.assert_array_equal(y.samples, np.concatenate([wire.decode(block(100 + s)).samples for s in range(3)]))
+    with pytest.raises(Exception, match="no channel 'pump3.de.accel_z'"):
+        read_recording(path, channel="pump3.de.accel_z")

@@ -190,9 +190,9 @@ def run_fit(args: argparse.Namespace) -> int:
                         anova_units=args.anova_units, transform=args.transform)
     paths = []
     if args.plot:
-        from models.plots import plot_all
+        from monitor.plots import surface_plots
 
-        paths = plot_all(surface, args.plot, _pairs(args.hold, "--hold"))
+        paths = surface_plots(surface, args.plot, _pairs(args.hold, "--hold"))
     if args.output:
         try:
             surface.save(args.output)
@@ -342,11 +342,11 @@ def run_design(args: argparse.Namespace) -> int:
 
 
 def run_plot(args: argparse.Namespace) -> int:
-    from models.plots import plot_all
     from models.rsm import load_surface
+    from monitor.plots import surface_plots
 
     surface = load_surface(args.model)
-    paths = plot_all(surface, args.out, _pairs(args.hold, "--hold"))
+    paths = surface_plots(surface, args.out, _pairs(args.hold, "--hold"))
     if args.json:
         print_json({"plots": [str(p) for p in paths]})
     else:

@@ -90,8 +90,10 @@ def test_shipped_table_matches_the_rig(run):
     sim = simulate(p, defects, rpm=float(t["D"][i]), duration_s=1.0, fs=FS, sensor=True)
     got = rigdoe.measure_responses(sim.accel_g, FS, float(t["D"][i]), p.bearing, sensor=True)
     for r in rigdoe.RESPONSES:
-        # the table stores 9 significant figures
-        assert got[r] == pytest.approx(t[r][i], rel=1e-7), (r, got[r], t[r][i])
+        # The table stores 9 significant figures, but re-associated floating point in the compiled rig
+        # (e.g. rotation recurrences instead of cos/sin calls) moves responses by ~1e-7 relative. A change
+        # of the rig's physics or parameters moves them by far more than 1e-5 (dt alone: 6e-4).
+        assert got[r] == pytest.approx(t[r][i], rel=1e-5), (r, got[r], t[r][i])
 
 
 def _window(defects, rpm, seed=11):

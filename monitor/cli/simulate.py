@@ -117,11 +117,11 @@ def run(args: argparse.Namespace) -> int:
     plots = []
     if args.plot:
         from simulator.dynamics import analyse
-        from simulator.plots import plot_all
+        from monitor.plots import rig_plots
 
         plot_dir = Path(args.plot)
         plot_dir.mkdir(parents=True, exist_ok=True)
-        plots = [str(p) for p in plot_all(sim, analyse(sim), plot_dir, stem=out.stem)]
+        plots = [str(p) for p in rig_plots(sim, analyse(sim), plot_dir, stem=out.stem)]
     summary = {
         "output": str(out), "label": label, "fs": sim.fs, "rpm": sim.rpm, "rpm_end": sim.rpm_end,
         "duration_s": sim.accel_ms2.shape[0] / sim.fs, "sensor": sim.sensor, "dt_s": sim.dt,

@@ -1,7 +1,7 @@
-"""Studies behind docs/rig.md: the step-size convergence study and the 8-trial table.
+"""Studies behind docs/rig.md (here, above simulator, because they draw figures): the step-size convergence study and the 8-trial table.
 
-    python -m simulator.studies convergence DIR     figures + JSON of the convergence study
-    python -m simulator.studies trials DIR          the trial table (JSON) and each trial's PNGs
+    python -m monitor.rig_studies convergence DIR     figures + JSON of the convergence study
+    python -m monitor.rig_studies trials DIR          the trial table (JSON) and each trial's PNGs
 
 Both run their cases on a process pool (both cores).
 """
@@ -66,10 +66,10 @@ def convergence_study(out_dir: Path, *, numbers=(3, 5, 6, 7, 8), duration_s: flo
                 "rms_rel": float(max(abs(a - b) / b for a, b in zip(r["rms"], ref["rms"]))),
                 "newton_iterations_per_step": r["iters"],
             })
-    from simulator.plots import plot_convergence
+    from monitor.plots import convergence_plot
 
     for metric, name in (("waveform_rel", "waveform"), ("line_rel", "line")):
-        plot_convergence([{"case": f"trial {r['trial']}", "dt": r["dt"], "error": max(r[metric], 1e-16)}
+        convergence_plot([{"case": f"trial {r['trial']}", "dt": r["dt"], "error": max(r[metric], 1e-16)}
                           for r in rows], out_dir / f"convergence_{name}.png")
     (out_dir / "convergence.json").write_text(json.dumps(rows, indent=1))
     return {"rows": rows}
@@ -85,11 +85,11 @@ def trial_table(out_dir: Path, *, duration_s: float = 20.0, fs: float = 25600.0)
 
 
 def trial_plots(out_dir: Path, *, duration_s: float = 20.0, fs: float = 25600.0) -> None:
-    from simulator.plots import plot_all
+    from monitor.plots import rig_plots
 
     for n in TRIALS:
         sim = run_trials([n], duration_s=duration_s, fs=fs, workers=1)[0]
-        plot_all(sim, analyse(sim), Path(out_dir), stem=f"trial{n}", f_max_hz=1500.0)
+        rig_plots(sim, analyse(sim), Path(out_dir), stem=f"trial{n}", f_max_hz=1500.0)
 
 
 if __name__ == "__main__":
@@ -102,4 +102,4 @@ if __name__ == "__main__":
             print(json.dumps({k: s[k] for k in ("label", "rms_g", "dominant", "dominant_low", "motion")}))
         trial_plots(where)
     else:
-        raise SystemExit("usage: python -m simulator.studies convergence|trials DIR")
+        raise SystemExit("usage: python -m monitor.rig_studies convergence|trials DIR")

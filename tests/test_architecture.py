@@ -115,3 +115,24 @@ def test_checker_detects_a_violation(tmp_path):
     src.write_text("from monitor.daemon import run\nimport models.rsm\n")
     found = imports_of("simulator.x", src, {"monitor.daemon", "models.rsm", "simulator.x"})
     assert found == {"monitor.daemon", "models.rsm"}
+
+
+def third_party_imports(path: Path) -> set[str]:
+    tree = ast.parse(path.read_text(), filename=str(path))
+    out = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            out.update(a.name.split(".")[0] for a in node.names)
+        elif isinstance(node, ast.ImportFrom) and not node.level and node.module:
+            out.add(node.module.split(".")[0])
+    return out - set(PACKAGES)
+
+
+def test_simulator_uses_only_numerical_libraries():
+    """DESIGN.md: the simulator is numpy/scipy/numba (pydantic for its validated parameter types)."""
+    import sys
+
+    allowed = {"numpy", "scipy", "numba", "pydantic"} | set(sys.stdlib_module_names)
+    bad = {f"{p.relative_to(ROOT)}: {sorted(third_party_imports(p) - allowed)}"
+           for p in (ROOT / "simulator").rglob("*.py") if third_party_imports(p) - allowed}
+    assert not bad, "\n".join(sorted(bad))

@@ -203,6 +203,7 @@ class LimitsSection(_Model):
     analysis_processes: int = Field(0, ge=0, le=64, description="run the analysis in this many worker processes "
                                     "(0: in the analysis threads; >0 takes the analysis off the ingest's GIL)")
     max_block_samples: int = Field(1 << 20, ge=1, le=1 << 22)
+    silent_after_s: float = Field(10.0, gt=0, description="a channel without blocks this long is reported silent")
 
 
 class LoggingSection(_Model):

@@ -118,6 +118,8 @@ class ChannelStats:
     last_seq: int | None = None
     fs: float | None = None
     windows: int = 0
+    last_rx: float | None = None   # monotonic time of the last block
+    silent: bool = False
 
 
 @dataclass
@@ -333,9 +335,22 @@ class Daemon:
                 for b in self._buffers.values():
                     b.reset()
 
+    def _check_silence(self) -> None:
+        """Log once when a channel that was streaming goes quiet (a sensor or link gone), not every time."""
+        now = time.monotonic()
+        limit = self.config.limits.silent_after_s
+        for key, ch in self.channels.items():
+            if ch.last_rx is not None and not ch.silent and now - ch.last_rx > limit:
+                ch.silent = True
+                log.warning("%s: no blocks for %.0f s", key, now - ch.last_rx)
+
     def _pump(self) -> None:
         t = self.transport
+        last_check = time.monotonic()
         while not self._stop.is_set():
+            if time.monotonic() - last_check >= 1.0:
+                self._check_silence()
+                last_check = time.monotonic()
             msg = t.recv(timeout=0.1)
             if msg is None:
                 if getattr(t, "finished", False):  # an MCAP replay that ran out
@@ -377,6 +392,10 @@ class Daemon:
                 ch.out_of_order += 1
         ch.last_seq, ch.fs = header.seq, header.fs
         ch.blocks += 1
+        ch.last_rx = time.monotonic()
+        if ch.silent:
+            ch.silent = False
+            log.info("%s: blocks again", key)
         if self.recorder is not None and self.config.recording.record_raw:
             self.recorder.write_raw(key, payload)
         if self.on_raw is not None:
@@ -534,8 +553,10 @@ class Daemon:
         if self.recorder is not None:
             rec = {"enabled": True, "path": str(self.recorder.current_path) if self.recorder.current_path else None,
                    **{k: v for k, v in self.recorder.stats.as_dict().items()}}
+        silent = sorted(k for k, c in self.channels.items() if c.silent)
+        state = "degraded" if self.state == "running" and silent else self.state
         return {
-            "gateway": self.config.gateway.id, "site": self.site, "state": self.state,
+            "gateway": self.config.gateway.id, "site": self.site, "state": state, "silent_channels": silent,
             "uptime_s": round(time.monotonic() - self.started, 3), "transport": self.config.transport.kind,
             "blocks_in": sum(c.blocks for c in self.channels.values()),
             "blocks_dropped": tstats.get("dropped", 0) + sum(c.rejected for c in self.channels.values()),
@@ -571,13 +592,16 @@ def run_until_signal(daemon: Daemon, duration_s: float | None = None) -> int:
         notifier.ready(f"{daemon.state}: {len(daemon.by_key)} channels")
         notifier.start_watchdog(healthy=lambda: all(t.is_alive() for t in daemon._threads))
         deadline = None if duration_s is None else time.monotonic() + duration_s
+        last_status = 0.0
         while not stop.is_set():
             remaining = None if deadline is None else deadline - time.monotonic()
             if remaining is not None and remaining <= 0:
                 break
             stop.wait(0.5 if remaining is None else min(0.5, remaining))
-            notifier.status(f"{daemon.state}: {daemon.counters['windows_analysed']} windows, "
-                            f"{daemon.counters['alerts']} alerts")
+            if time.monotonic() - last_status >= 5.0:  # `systemctl status` line; no need to flood systemd
+                last_status = time.monotonic()
+                notifier.status(f"{daemon.state}: {daemon.counters['windows_analysed']} windows, "
+                                f"{daemon.counters['alerts']} alerts")
     finally:
         notifier.stopping()
         daemon.stop()

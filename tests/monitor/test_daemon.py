@@ -201,3 +201,20 @@ def test_analysis_in_worker_processes(tmp_path):
     diags = [m for k, m in events if k == "diagnosis"]
     assert {m["fault"] for m in diags} == {"outer_race"} and len(diags) == 9
     assert [m["state"] for k, m in events if k == "alert"] == ["alarm"]
+
+
+def test_a_channel_that_goes_quiet_is_reported(tmp_path):
+    cfg = config(tmp_path, "daemon-silent", limits={"silent_after_s": 0.3})
+    d = Daemon(cfg, analyse=rms_analyse).start()
+    try:
+        assert d.wait_ready()
+        with make_transport("virtual", channel="daemon-silent") as tx:
+            tx.send(SPALLED, block(0, 5.0))
+            assert wait_for(lambda: d.status()["blocks_in"] == 1)
+            assert d.status()["state"] == "running"
+            assert wait_for(lambda: d.status()["silent_channels"] == [SPALLED], 3)
+            assert d.status()["state"] == "degraded"
+            tx.send(SPALLED, block(1, 5.0))
+            assert wait_for(lambda: d.status()["state"] == "running", 3)
+    finally:
+        d.stop()

@@ -98,10 +98,10 @@ axes = ["x"]
     return p
 
 
-def spawn(args, tmp: Path, name: str, **kw):
+def spawn(args, tmp: Path, name: str, env_extra: dict | None = None, **kw):
     out = open(tmp / f"{name}.out", "w")
     err = open(tmp / f"{name}.err", "w")
-    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    env = {**os.environ, "PYTHONUNBUFFERED": "1", **(env_extra or {})}
     return subprocess.Popen(BIN + args, stdout=out, stderr=err, cwd=REPO, env=env, **kw)
 
 
@@ -139,8 +139,28 @@ def run_scenario(tmp: Path, ingest: str) -> dict:
     zport = free_port()
     cport = free_port(socket.SOCK_DGRAM) if ingest == "can" else None
     cfg = gateway_toml(tmp, ingest, zport, cport)
-    daemon = spawn(["run", "--config", str(cfg), "--json"], tmp, "daemon")
+    # systemd Type=notify stand-in: a datagram socket the daemon reports READY/WATCHDOG/STOPPING to
+    notify = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
+    notify.bind(str(tmp / "notify.sock"))
+    notify.settimeout(0.2)
+    notes: list[str] = []
+    reading = [True]
+
+    def read_notes():  # read as systemd does: a full datagram queue would block the sender
+        while reading[0]:
+            try:
+                notes.append(notify.recv(4096).decode())
+            except (socket.timeout, OSError):
+                pass
+
+    import threading
+
+    reader = threading.Thread(target=read_notes, daemon=True)
+    reader.start()
+    daemon = spawn(["run", "--config", str(cfg), "--json"], tmp, "daemon",
+                   {"NOTIFY_SOCKET": str(tmp / "notify.sock"), "WATCHDOG_USEC": "600000"})
     procs = [daemon]
+    extra = {}
     try:
         status0 = query_status(zport)  # the daemon is up and its status queryable answers
         alerts = spawn(["alerts", "--json", "--connect", f"tcp/127.0.0.1:{zport}", "--duration", "20"], tmp, "alerts")
@@ -156,6 +176,11 @@ def run_scenario(tmp: Path, ingest: str) -> dict:
         assert rig.wait(20) == 0, (tmp / "rig.err").read_text()
         time.sleep(0.6)  # the last windows' analysis and publication
         status = query_status(zport)
+        ep = f"tcp/127.0.0.1:{zport}"
+        extra["status_cli"] = subprocess.run(BIN + ["status", "--json", "--connect", ep], capture_output=True,
+                                             text=True, cwd=REPO, timeout=30)
+        extra["current"] = subprocess.run(BIN + ["alerts", "--current", "--json", "--connect", ep, "--duration", "0.2"],
+                                          capture_output=True, text=True, cwd=REPO, timeout=30)
         t = time.monotonic()
         daemon.send_signal(signal.SIGTERM)
         assert daemon.wait(5) == 0, (tmp / "daemon.err").read_text()
@@ -167,8 +192,12 @@ def run_scenario(tmp: Path, ingest: str) -> dict:
             if p.poll() is None:
                 p.kill()
                 p.wait()
+    time.sleep(0.3)
+    reading[0] = False
+    reader.join(2)
+    notify.close()
     return {"status0": status0, "status": status, "stop_s": stop_s, "alerts": lines(tmp / "alerts.out"),
-            "live": lines(tmp / "daemon.out"), "tmp": tmp}
+            "live": lines(tmp / "daemon.out"), "tmp": tmp, "notify": notes, **extra}
 
 
 @pytest.fixture(scope="module")
@@ -206,6 +235,19 @@ def test_status_and_clean_shutdown(zenoh_run):
     print(f"SIGTERM to exit: {zenoh_run['stop_s']:.2f} s")
     assert zenoh_run["stop_s"] < 1.5  # SIGTERM: clean stop within a second (plus interpreter exit)
     assert list((zenoh_run["tmp"] / "rec").glob("*.part")) == []  # the segment was finished
+
+
+def test_status_command_current_alerts_and_systemd_notify(zenoh_run):
+    out = zenoh_run["status_cli"]
+    assert out.returncode == 0, out.stderr
+    (status,) = json.loads(out.stdout).values()
+    assert status["gateway"] == "gw1" and status["blocks_in"] > 0 and status["recording"]["enabled"]
+    assert set(status["last_diagnosis"]) == {"plant/e2e/rig/spalled/x", "plant/e2e/rig/healthy/x"}
+    cur = [json.loads(x) for x in zenoh_run["current"].stdout.splitlines()]
+    assert {(c["bearing"], c["type"]) for c in cur} >= {("spalled", "state"), ("healthy", "state")}
+    assert next(c for c in cur if c["bearing"] == "spalled")["state"] == "alarm"  # for a late joiner
+    notes = zenoh_run["notify"]
+    assert notes[0].startswith("READY=1") and "STOPPING=1" in notes and "WATCHDOG=1" in notes
 
 
 def test_recording_holds_raw_diagnoses_alerts_and_replays_the_same(zenoh_run):

@@ -30,6 +30,27 @@ _ENDPOINT = re.compile(r"^(tcp|udp|tls|quic|ws|unixsock-stream)/\S+$")
 _log_initialised = False
 
 
+class ZenohTls(TransportOptions):
+    """TLS of a zenoh session (`monitor.zenoh_security.tls_link_config`): PEM files, checked at start-up."""
+
+    ca: str = Field(..., min_length=1, description="CA certificate both ends trust (PEM)")
+    cert: str | None = Field(None, description="this end's certificate (PEM); needed with mutual TLS or to listen")
+    key: str | None = Field(None, description="this end's private key (PEM)")
+    mutual: bool = Field(True, description="both ends present certificates (mTLS: gateways are identified by CN)")
+    verify_name: bool = Field(True, description="check the server certificate's name against the endpoint host")
+
+    def link_config(self, *, listen: bool, connect: bool) -> dict:
+        """The ``transport/link/tls`` object; certificates for the listening and/or the connecting side."""
+        from monitor.zenoh_security import tls_link_config
+
+        out: dict = {}
+        for side, wanted in (("listen", listen), ("connect", connect or not listen)):
+            if wanted:
+                out.update(tls_link_config(ca=self.ca, cert=self.cert, key=self.key, listen=side == "listen",
+                                           mutual=self.mutual, verify_name=self.verify_name))
+        return out
+
+
 class ZenohOptions(TransportOptions):
     mode: Literal["peer", "client", "router"] = "peer"
     listen: list[str] = Field(default_factory=list, description="endpoints to listen on, e.g. tcp/127.0.0.1:7447")
@@ -39,6 +60,7 @@ class ZenohOptions(TransportOptions):
     congestion: Literal["block", "drop"] = Field(
         "block", description="publisher congestion control: block keeps every block when the link is slow")
     express: bool = Field(False, description="send at once instead of batching (lower latency, more packets)")
+    tls: ZenohTls | None = Field(None, description="TLS for tls/ endpoints (mutual by default)")
 
     @field_validator("listen", "connect")
     @classmethod
@@ -55,6 +77,14 @@ class ZenohOptions(TransportOptions):
         if self.mode in ("peer", "router") and not (self.listen or self.connect or self.multicast_scouting):
             raise ValueError(f"a {self.mode} with no 'listen' or 'connect' endpoint and no multicast scouting "
                              "reaches nobody (zenoh would open and silently drop every put)")
+        uses_tls = any(ep.startswith("tls/") for ep in self.listen + self.connect)
+        if uses_tls and self.tls is None:
+            raise ValueError("tls/ endpoints need a 'tls' table (ca, cert, key)")
+        if self.tls is not None:
+            try:  # fail fast at start-up: missing PEM files, a listener without its certificate
+                self.tls.link_config(listen=bool(self.listen), connect=bool(self.connect))
+            except Exception as exc:
+                raise ValueError(f"tls: {exc}") from None
         return self
 
 
@@ -67,6 +97,9 @@ def zenoh_config(options: ZenohOptions):
     cfg.insert_json5("scouting/multicast/enabled", json.dumps(options.multicast_scouting))
     cfg.insert_json5("listen/endpoints", json.dumps(options.listen))
     cfg.insert_json5("connect/endpoints", json.dumps(options.connect))
+    if options.tls is not None:
+        tls = options.tls.link_config(listen=bool(options.listen), connect=bool(options.connect))
+        cfg.insert_json5("transport/link/tls", json.dumps(tls))
     return cfg
 
 
@@ -159,6 +192,12 @@ class ZenohTransport(Transport):
         self._check_open()
         return [str(r.ok.key_expr) for r in self.session.liveliness().get(key_expr, timeout=timeout)
                 if r.ok is not None]
+
+    def links(self) -> int:
+        """Routers and peers this session is connected to now (zenoh reconnects by itself after a loss)."""
+        self._check_open()
+        info = self.session.info
+        return len(list(info.routers_zid())) + len(list(info.peers_zid()))
 
     def _close(self) -> None:
         atexit.unregister(self.shutdown)

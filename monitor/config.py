@@ -202,7 +202,10 @@ class LimitsSection(_Model):
     analysis_workers: int = Field(1, ge=1, le=64, description="analysis threads (each runs one window at a time)")
     analysis_processes: int = Field(0, ge=0, le=64, description="run the analysis in this many worker processes "
                                     "(0: in the analysis threads; >0 takes the analysis off the ingest's GIL)")
-    max_block_samples: int = Field(1 << 20, ge=1, le=1 << 22)
+    max_block_samples: int = Field(1 << 20, ge=1, le=1 << 22, description="larger blocks are rejected (counted) "
+                                   "before they are decoded: 2**20 samples is 20 s at 51.2 kHz")
+    max_channels: int = Field(256, ge=1, le=4096, description="raw channels one gateway may configure "
+                              "(each holds a window buffer and a state machine)")
     silent_after_s: float = Field(10.0, gt=0, description="a channel without blocks this long is reported silent")
 
 
@@ -236,6 +239,9 @@ class GatewayConfig(BaseSettings):
     def _consistent(self) -> "GatewayConfig":
         from monitor.transports import transport_class
 
+        n_channels = sum(len(b.axes) for b in self.bearings)
+        if n_channels > self.limits.max_channels:
+            raise ValueError(f"{n_channels} channels configured, limits.max_channels is {self.limits.max_channels}")
         seen: dict[str, str] = {}
         for b in self.bearings:
             name = f"{b.machine}/{b.id}"

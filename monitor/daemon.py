@@ -35,6 +35,7 @@ import numpy as np
 from monitor import keys, wire
 from monitor.alerts import Alert, AlertEngine, iso_time, verdict_from_diagnosis
 from monitor.config import BearingSection, GatewayConfig
+from monitor.sensorhealth import SensorHealth
 from monitor.transports import Transport, TransportError, make_transport
 from simulator.errors import BearingMonitorError
 
@@ -113,8 +114,10 @@ class ChannelStats:
     bearing: str
     blocks: int = 0
     gaps: int = 0
-    out_of_order: int = 0
+    out_of_order: int = 0   # late or repeated blocks (time going backwards): counted and not windowed
+    restarts: int = 0       # the sequence went back while time went forward: the publisher restarted
     rejected: int = 0
+    last_t0_ns: int | None = None
     last_seq: int | None = None
     fs: float | None = None
     windows: int = 0
@@ -184,7 +187,10 @@ class Daemon:
         self._tacho_keys = {b.speed.tacho_key: b for b in config.bearings if b.speed.source == "tacho"}
         self.counters = {"messages": 0, "malformed": 0, "unknown_keys": 0, "windows_analysed": 0,
                          "windows_dropped": 0, "analysis_errors": 0, "publish_errors": 0, "alerts": 0,
-                         "transport_failures": 0}
+                         "transport_failures": 0, "transport_disconnects": 0, "ingest_errors": 0,
+                         "recording_errors": 0, "sensor_faults": 0}
+        self.sensors = SensorHealth(self.site, {k: (b.machine, b.id) for k, b in self.by_key.items()}, config.alerting)
+        self._links_lost = False
         self.last_diagnosis: dict[str, dict] = {}
         self.last_error: str = ""
         self.transport: Transport | None = None
@@ -340,15 +346,46 @@ class Daemon:
         now = time.monotonic()
         limit = self.config.limits.silent_after_s
         for key, ch in self.channels.items():
-            if ch.last_rx is not None and not ch.silent and now - ch.last_rx > limit:
+            if ch.last_rx is not None and not ch.silent and now - ch.last_rx > limit and not self._links_lost:
                 ch.silent = True
                 log.warning("%s: no blocks for %.0f s", key, now - ch.last_rx)
+                self._sensor_alert(self.sensors.silent(key, now - ch.last_rx))
+
+    def _check_links(self) -> None:
+        """A zenoh session that connects somewhere and has lost every router/peer is degraded (zenoh
+        reconnects by itself; this only reports it, on transitions), so silent channels are not blamed on
+        their sensors while the network is down."""
+        t = self.transport
+        if t is None or not hasattr(t, "links") or not getattr(t.options, "connect", None):
+            return
+        try:
+            lost = t.links() == 0
+        except Exception:  # a closing session: the ingest loop deals with it
+            return
+        if lost and not self._links_lost:
+            self.counters["transport_disconnects"] += 1
+            self.state, self.last_error = "degraded", "zenoh: connected to no router or peer (reconnecting)"
+            log.error("transport zenoh lost every router/peer: %s", self.config.transport.zenoh.get("connect"))
+        elif not lost and self._links_lost:
+            self.state = "running"
+            for ch in self.channels.values():  # the outage is not the sensors' silence
+                ch.last_rx = time.monotonic() if ch.last_rx is not None else None
+            log.warning("transport zenoh reconnected")
+        self._links_lost = lost
+
+    def _sensor_alert(self, alert) -> None:
+        if alert is not None:
+            if alert.state != "ok":
+                self.counters["sensor_faults"] += 1
+            self.counters["alerts"] += 1
+            self._publish_alert(alert)
 
     def _pump(self) -> None:
         t = self.transport
         last_check = time.monotonic()
         while not self._stop.is_set():
             if time.monotonic() - last_check >= 1.0:
+                self._check_links()
                 self._check_silence()
                 last_check = time.monotonic()
             msg = t.recv(timeout=0.1)
@@ -359,7 +396,13 @@ class Daemon:
                     self._stop.wait()
                     return
                 continue
-            self.handle(msg.key, msg.payload)
+            try:
+                self.handle(msg.key, msg.payload)
+            except Exception as exc:  # one message never kills ingest: counted, logged once
+                self.counters["ingest_errors"] += 1
+                self.last_error = f"ingest {msg.key}: {type(exc).__name__}: {exc}"
+                if self.counters["ingest_errors"] == 1:
+                    log.exception("ingest of %s failed (counted; further failures not logged)", msg.key)
 
     # ------------------------------------------------------------------ ingest
     def handle(self, key: str, payload: bytes) -> None:
@@ -380,27 +423,43 @@ class Daemon:
             self.counters["unknown_keys"] += 1
             return
         ch = self.channels[key]
+        problem = None
         if bearing.fs_hz is not None and header.fs != bearing.fs_hz:
+            problem = f"block at {header.fs:g} Hz, configured {bearing.fs_hz:g} Hz (sample rate changed)"
+        elif header.n > self.config.limits.max_block_samples:
+            problem = f"block of {header.n} samples, limit {self.config.limits.max_block_samples}"
+        else:
+            try:
+                samples = wire.decode(payload).samples
+            except wire.WireError as exc:  # float32 NaN/inf: the sensor chain's fault, not the link's
+                problem = str(exc)
+        if problem is not None:
             ch.rejected += 1
             if ch.rejected == 1:
-                log.warning("%s: block at %g Hz, configured %g Hz: rejected", key, header.fs, bearing.fs_hz)
+                log.warning("%s: %s: rejected", key, problem)
+            self._sensor_alert(self.sensors.bad_block(key, problem, header.t0_ns))
             return
         if ch.last_seq is not None:
             if header.seq > ch.last_seq + 1:
                 ch.gaps += header.seq - ch.last_seq - 1
             elif header.seq <= ch.last_seq:
-                ch.out_of_order += 1
-        ch.last_seq, ch.fs = header.seq, header.fs
+                if ch.last_t0_ns is not None and header.t0_ns <= ch.last_t0_ns:
+                    # A repeated or late block: its time has passed (the window buffer moved on). Counted,
+                    # recorded as received, not windowed; the sequence keeps its highest value.
+                    ch.out_of_order += 1
+                    self._record_raw(key, payload)
+                    return
+                ch.restarts += 1  # sequence back to the start, time forward: a restarted publisher
+        ch.last_seq, ch.fs, ch.last_t0_ns = header.seq, header.fs, header.t0_ns
         ch.blocks += 1
         ch.last_rx = time.monotonic()
         if ch.silent:
             ch.silent = False
             log.info("%s: blocks again", key)
-        if self.recorder is not None and self.config.recording.record_raw:
-            self.recorder.write_raw(key, payload)
+            self._sensor_alert(self.sensors.block(key, header.t0_ns))
+        self._record_raw(key, payload)
         if self.on_raw is not None:
             self.on_raw(key, payload)
-        samples = wire.decode(payload).samples
         buf = self._buffers.get(key)
         if buf is None:
             length = max(1, round(self._window_spec[0] * header.fs))
@@ -424,6 +483,14 @@ class Daemon:
                 self.counters["windows_dropped"] += 1
                 if self.counters["windows_dropped"] == 1:
                     log.warning("analysis cannot keep up: dropping windows (counted in status)")
+
+    def _record_raw(self, key: str, payload: bytes) -> None:
+        if self.recorder is not None and self.config.recording.record_raw:
+            try:
+                self.recorder.write_raw(key, payload)
+            except Exception as exc:  # the recorder degrades by itself on a full disk; anything else: counted
+                self.counters["recording_errors"] += 1
+                self.last_error = f"recording: {exc}"
 
     def _push_tacho(self, key: str, payload: bytes, header: wire.Header) -> None:
         """Keep the last window length of the tacho channel (low rate: a plain concatenate is fine)."""
@@ -499,6 +566,7 @@ class Daemon:
         self._record_features(bearing_path, w, body)
         if self.on_event is not None:
             self.on_event("diagnosis", msg)
+        self._sensor_alert(self.sensors.window(w.key, str(d.fault), str(getattr(d, "reason", "") or ""), w.t_end_ns))
         if w.key not in self.primary:
             return
         alert = self.engine.update(bearing_path, verdict_from_diagnosis(d, w.t_end_ns))
@@ -554,15 +622,18 @@ class Daemon:
             rec = {"enabled": True, "path": str(self.recorder.current_path) if self.recorder.current_path else None,
                    **{k: v for k, v in self.recorder.stats.as_dict().items()}}
         silent = sorted(k for k, c in self.channels.items() if c.silent)
-        state = "degraded" if self.state == "running" and silent else self.state
+        sensor_faults = self.sensors.snapshot()
+        rec_degraded = rec is not None and rec.get("state") == "degraded"
+        state = "degraded" if self.state == "running" and (silent or sensor_faults or rec_degraded) else self.state
         return {
             "gateway": self.config.gateway.id, "site": self.site, "state": state, "silent_channels": silent,
+            "sensor_faults": sensor_faults,
             "uptime_s": round(time.monotonic() - self.started, 3), "transport": self.config.transport.kind,
             "blocks_in": sum(c.blocks for c in self.channels.values()),
             "blocks_dropped": tstats.get("dropped", 0) + sum(c.rejected for c in self.channels.values()),
             "sequence_gaps": sum(c.gaps for c in self.channels.values()),
             "channels": {k: {"bearing": c.bearing, "blocks": c.blocks, "gaps": c.gaps, "rejected": c.rejected,
-                             "out_of_order": c.out_of_order, "last_seq": c.last_seq, "fs": c.fs, "windows": c.windows}
+                             "out_of_order": c.out_of_order, "restarts": c.restarts, "last_seq": c.last_seq, "fs": c.fs, "windows": c.windows}
                          for k, c in self.channels.items()},
             "counters": dict(self.counters), "analysis_queue": self._queue.qsize(), "transport_stats": tstats,
             "last_diagnosis": dict(self.last_diagnosis),

@@ -19,7 +19,9 @@ properly finished file. At most the last flush interval is lost.
 """
 from __future__ import annotations
 
+import errno
 import json
+import logging
 import os
 import threading
 import time
@@ -43,6 +45,7 @@ PROFILE = "bearing-monitor"
 PART_SUFFIX = ".part"
 
 KIND_RAW, KIND_JSON = "raw", "json"
+log = logging.getLogger("bearing_monitor.recording")
 
 
 class RecordingError(InputError):
@@ -63,6 +66,10 @@ class RecorderStats:
     segments: int = 0
     deleted_segments: int = 0
     salvaged: list[str] = field(default_factory=list)
+    state: str = "recording"      # "degraded" while writes fail (disk full, I/O error): messages are dropped
+    write_errors: int = 0
+    dropped_messages: int = 0     # messages not recorded while degraded
+    last_error: str = ""
 
     def as_dict(self) -> dict[str, Any]:
         return dict(self.__dict__)
@@ -106,6 +113,8 @@ class Recorder:
         Delete the oldest finished segments (with this prefix) while the directory's total exceeds it.
     flush_interval_s : float
         Longest time a written message may sit in memory; bounds what a SIGKILL loses.
+    retry_s : float
+        While degraded (a write failed: disk full, I/O error), try to open a new segment this often.
     salvage_on_start : bool
         Salvage the ``.part`` segments a killed recorder left in ``directory`` before starting.
     """
@@ -114,7 +123,7 @@ class Recorder:
                  prefix: str = "bearing-monitor", segment_max_bytes: int = 256 << 20,
                  segment_max_age_s: float = 3600.0, retention_max_bytes: int | None = None,
                  flush_interval_s: float = 1.0, compression: str = "zstd", chunk_size: int = 1 << 20,
-                 salvage_on_start: bool = True) -> None:
+                 salvage_on_start: bool = True, retry_s: float = 1.0) -> None:
         if flush_interval_s <= 0 or segment_max_bytes <= 0 or segment_max_age_s <= 0:
             raise RecordingError("flush_interval_s, segment_max_bytes and segment_max_age_s must be > 0")
         if compression not in ("zstd", "none", "lz4"):
@@ -130,6 +139,9 @@ class Recorder:
         self.flush_interval_s = flush_interval_s
         self.compression = compression
         self.chunk_size = chunk_size
+        self.retry_s = retry_s
+        self._retry_at = 0.0
+        self._broken: list[Path] = []
         self.stats = RecorderStats()
         self._lock = threading.RLock()
         self._index = 0
@@ -151,8 +163,16 @@ class Recorder:
         path = self.directory / f"{self.prefix}-{stamp}Z-{self._index:04d}.mcap{PART_SUFFIX}"
         self._index += 1
         seg = _Segment(path, self.chunk_size, self.compression)
-        seg.writer.add_metadata(METADATA_NAME, {"format_version": str(wire.FORMAT_VERSION), **self.metadata})
-        seg.writer.flush()
+        try:
+            seg.writer.add_metadata(METADATA_NAME, {"format_version": str(wire.FORMAT_VERSION), **self.metadata})
+            seg.writer.flush()
+        except OSError:  # e.g. the disk is still full: nothing worth keeping in this file yet
+            try:
+                seg.file.close()
+            except OSError:
+                pass
+            path.unlink(missing_ok=True)
+            raise
         self._segment = seg
         self.stats.segments += 1
 
@@ -215,15 +235,62 @@ class Recorder:
         with self._lock:
             if self._closed:
                 raise RecordingError("recorder is closed")
-            cid = self._channel(topic, kind, schema_name, schema_json)
-            self._segment.writer.add_message(cid, log_time=int(log_time_ns), data=data, publish_time=now)
-            self._segment.messages += 1
-            self.stats.messages += 1
-            self.stats.bytes_in += len(data)
-            self._dirty = True
-            if time.monotonic() - self._last_flush >= self.flush_interval_s:
-                self._flush_locked()
-            self._rotate_if_due()
+            if self._segment is None and not self._try_resume():
+                self.stats.dropped_messages += 1
+                return
+            try:
+                cid = self._channel(topic, kind, schema_name, schema_json)
+                self._segment.writer.add_message(cid, log_time=int(log_time_ns), data=data, publish_time=now)
+                self._segment.messages += 1
+                self.stats.messages += 1
+                self.stats.bytes_in += len(data)
+                self._dirty = True
+                if time.monotonic() - self._last_flush >= self.flush_interval_s:
+                    self._flush_locked()
+                self._rotate_if_due()
+            except OSError as exc:
+                self._degrade(exc)
+
+    # -- write failures: degrade, keep the caller running, resume when the disk takes writes again
+    def _degrade(self, exc: OSError) -> None:
+        """A write failed (ENOSPC, EIO...): abandon the segment (a ``.part``, salvaged on resume), drop and
+        count messages until a new segment can be opened. Logged on the transition only."""
+        self.stats.write_errors += 1
+        self.stats.last_error = f"{errno.errorcode.get(exc.errno, 'OSError')}: {exc.strerror or exc}"
+        seg, self._segment = self._segment, None
+        if seg is not None:
+            try:
+                seg.file.close()
+            except OSError:
+                pass  # the buffered tail cannot be written either: the salvage keeps what reached the disk
+            if seg.path.exists():
+                self._broken.append(seg.path)
+        if self.stats.state != "degraded":
+            log.error("recording degraded: %s (analysis and alerts go on; retrying every %g s)",
+                      self.stats.last_error, self.retry_s)
+        self.stats.state = "degraded"
+        self._dirty = False
+        self._retry_at = time.monotonic() + self.retry_s
+
+    def _try_resume(self) -> bool:
+        """Open a new segment if the retry time has come; True if recording again."""
+        if time.monotonic() < self._retry_at:
+            return False
+        try:
+            for part in list(self._broken):
+                if part.exists():
+                    res = salvage(part)
+                    self.stats.salvaged.append(str(res.output))
+                self._broken.remove(part)
+            self._enforce_retention()
+            self._open_segment()
+        except OSError as exc:
+            self._degrade(exc)
+            return False
+        log.warning("recording resumed: %s", self._segment.path)
+        self.stats.state = "recording"
+        self._last_flush = time.monotonic()
+        return True
 
     def write_raw(self, key: str, payload: bytes, log_time_ns: int | None = None) -> None:
         """Record a raw-block payload as received (validated; ``log_time`` = its t0 unless given)."""
@@ -256,7 +323,10 @@ class Recorder:
     def flush(self) -> None:
         with self._lock:
             if not self._closed:
-                self._flush_locked()
+                try:
+                    self._flush_locked()
+                except OSError as exc:
+                    self._degrade(exc)
 
     def _flush_loop(self) -> None:
         period = self.flush_interval_s / 4  # so a pause in writes still leaves data <= interval in memory
@@ -264,10 +334,13 @@ class Recorder:
             with self._lock:
                 if self._closed:
                     return
-                if self._dirty and time.monotonic() - self._last_flush >= self.flush_interval_s * 0.75:
-                    self._flush_locked()
-                if self._segment is not None:
-                    self._rotate_if_due()
+                try:
+                    if self._dirty and time.monotonic() - self._last_flush >= self.flush_interval_s * 0.75:
+                        self._flush_locked()
+                    if self._segment is not None:
+                        self._rotate_if_due()
+                except OSError as exc:
+                    self._degrade(exc)
 
     @property
     def current_path(self) -> Path | None:
@@ -279,9 +352,16 @@ class Recorder:
             if self._closed:
                 return None
             self._closed = True
-            path = self._finish_segment()
+            try:
+                path = self._finish_segment()
+            except OSError as exc:  # no room for the summary: the .part stays, salvaged on the next start
+                self._degrade(exc)
+                path = None
         self._stop.set()
-        self._enforce_retention()
+        try:
+            self._enforce_retention()
+        except OSError:
+            pass
         return path
 
     def __enter__(self) -> "Recorder":
@@ -306,12 +386,9 @@ def salvage(path: str | os.PathLike, output: str | os.PathLike | None = None) ->
 
     Reads with mcap's `StreamReader` (a plain record stream; no summary, no time ordering) until the file
     ends or a record is cut, re-registering schemas and channels in a fresh `Writer`. The source is removed
-    once the copy is finished. Returns what was copied and why reading stopped.
+    once the copy is finished. Returns what was copied and why reading stopped. An `OSError` writing
+    the copy (a full disk) leaves the source in place and propagates.
     """
-    from mcap.records import Channel, Message as McapMessage, Metadata, Schema
-    from mcap.stream_reader import StreamReader
-    from mcap.writer import Writer
-
     src = Path(path)
     if output is None:
         name = src.name[: -len(PART_SUFFIX)] if src.name.endswith(PART_SUFFIX) else src.stem + "-salvaged.mcap"
@@ -320,6 +397,22 @@ def salvage(path: str | os.PathLike, output: str | os.PathLike | None = None) ->
     tmp = out.with_name(out.name + ".salvage")
     schema_ids: dict[int, int] = {}
     channel_ids: dict[int, int] = {}
+    try:
+        count, error = _salvage_copy(src, tmp, schema_ids, channel_ids)
+    except OSError:
+        tmp.unlink(missing_ok=True)  # no room for the copy: the source stays, to be salvaged later
+        raise
+    os.replace(tmp, out)
+    if src != out:
+        src.unlink()
+    return SalvageResult(src, out, count, error)
+
+
+def _salvage_copy(src: Path, tmp: Path, schema_ids: dict[int, int], channel_ids: dict[int, int]) -> tuple[int, str]:
+    from mcap.records import Channel, Message as McapMessage, Metadata, Schema
+    from mcap.stream_reader import StreamReader
+    from mcap.writer import Writer
+
     count, error = 0, ""
     with open(src, "rb") as f, open(tmp, "wb") as g:
         writer = Writer(g)
@@ -340,15 +433,14 @@ def salvage(path: str | os.PathLike, output: str | os.PathLike | None = None) ->
                         count += 1
                 elif isinstance(rec, Metadata):
                     writer.add_metadata(rec.name, rec.metadata)
+        except OSError:  # writing the copy failed (disk full): not a cut in the source
+            raise
         except Exception as exc:  # the cut: EndOfFile, a short chunk, a zstd frame without its end...
             error = f"{type(exc).__name__}: {exc}"[:200]
         writer.finish()
         g.flush()
         os.fsync(g.fileno())
-    os.replace(tmp, out)
-    if src != out:
-        src.unlink()
-    return SalvageResult(src, out, count, error)
+    return count, error
 
 
 def salvage_directory(directory: str | os.PathLike, prefix: str = "") -> list[SalvageResult]:

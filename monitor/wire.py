@@ -27,7 +27,7 @@ int16 samples"); the DBC file ``monitor/can/bearing_monitor.dbc`` describes the 
 
 * data frame, id ``data_id``: bytes 0-3 uint32 frame sequence number (per axis, wraps at 2**32), then
   30 int16 samples (bytes 4-63). The last frame of a block is zero-padded.
-* block-info frame, id ``data_id + INFO_ID_OFFSET``, sent before the data frames of each block: uint32
+* block-info frame, id ``data_id + INFO_ID_OFFSET`` (0x400), sent before the data frames of each block: uint32
   block sequence, uint32 sequence of the block's first data frame, int64 t0_ns, float64 fs, float64 scale,
   uint32 n samples, uint8 format version, uint8 units code, zero padding to 64 bytes.
 
@@ -266,7 +266,9 @@ CAN_FRAME_BYTES = 64
 CAN_SAMPLES_PER_FRAME = 30
 CAN_DATA = struct.Struct("<I")  # frame sequence, then 30 int16
 CAN_INFO = struct.Struct("<IIqddIBB")  # block seq, first frame seq, t0_ns, fs, scale, n, version, units
-INFO_ID_OFFSET = 0x10  # block-info id = data id + 0x10 (11-bit ids: data ids 0x000-0x7EF)
+# Block-info id = data id + 0x400: the 11-bit id space splits in halves (data 0x000-0x3FF, info 0x400-0x7FF),
+# so no data id can collide with another axis's info id, and data frames win arbitration over info frames.
+INFO_ID_OFFSET = 0x400
 MAX_STANDARD_ID = 0x7FF
 
 

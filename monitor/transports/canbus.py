@@ -7,7 +7,8 @@ A float32 payload is quantised to int16 (peak at full scale) before it goes on t
 
 FIELD_NOTES: SocketCAN is impossible on these machines (no vcan); ``virtual`` does not check frame sizes, so
 every message is built with ``check=True``; ``udp_multicast`` loses 5-20 % unpaced, so it is paced here
-(``pace_frames_per_s``, default 20 000 frames/s there, about 23 axes at 25.6 kHz). ``multicast_interface``
+(``pace_frames_per_s``, default 10 000 frames/s there, about 11 axes at 25.6 kHz) and its socket gets a
+large receive buffer. ``multicast_interface``
 pins the group to one interface (``127.0.0.1`` keeps tests on loopback).
 """
 from __future__ import annotations
@@ -30,7 +31,10 @@ from monitor.transports.base import (
 )
 
 DEFAULT_CHANNEL = {"virtual": "bearing-monitor", "udp_multicast": "239.74.163.2", "socketcan": "can0"}
-DEFAULT_PACE = {"udp_multicast": 20_000.0}
+DEFAULT_PACE = {"udp_multicast": 10_000.0}
+# udp_multicast receive buffer: a receiver busy for 0.1 s at 10k frames/s needs ~1000 datagrams of room,
+# far more than Linux's default 208 KiB holds (each datagram costs ~1 KiB of buffer accounting).
+UDP_RCVBUF_BYTES = 8 << 20
 
 
 class CanOptions(TransportOptions):
@@ -48,12 +52,8 @@ class CanOptions(TransportOptions):
         for key, data_id in ids.items():
             parse_raw_key(key)
             wire.check_can_id(data_id)
-        data = set(ids.values())
-        if len(data) != len(ids):
+        if len(set(ids.values())) != len(ids):
             raise ValueError("two keys share one CAN id")
-        clash = data & {wire.info_id(i) for i in data}
-        if clash:
-            raise ValueError(f"data ids {sorted(clash)} collide with block-info ids (data id + {wire.INFO_ID_OFFSET:#x})")
         return ids
 
     @field_validator("multicast_interface")
@@ -89,6 +89,8 @@ class CanTransport(Transport):
         if o.interface == "udp_multicast":
             kwargs["port"] = o.port
         self.bus = can.Bus(**kwargs)
+        if o.interface == "udp_multicast":
+            self._grow_rcvbuf()
         if o.multicast_interface:
             self._pin_multicast(channel, o.multicast_interface)
         self._key_by_id = {i: k for k, i in o.ids.items()}
@@ -98,6 +100,19 @@ class CanTransport(Transport):
         self._pace = DEFAULT_PACE.get(o.interface, 0.0) if o.pace_frames_per_s is None else o.pace_frames_per_s
         self._pace_t0 = time.monotonic()
         self._pace_frames = 0
+
+    def _grow_rcvbuf(self) -> None:
+        sock = getattr(getattr(self.bus, "_multicast", None), "_socket", None)
+        if sock is None:
+            return
+        for opt in (getattr(socket, "SO_RCVBUFFORCE", None), socket.SO_RCVBUF):  # FORCE needs CAP_NET_ADMIN
+            if opt is None:
+                continue
+            try:
+                sock.setsockopt(socket.SOL_SOCKET, opt, UDP_RCVBUF_BYTES)
+                return
+            except OSError:
+                continue
 
     def _pin_multicast(self, group: str, iface: str) -> None:
         """Send and receive the group on one interface only (python-can joins it on the default route)."""

@@ -124,7 +124,7 @@ def test_can_frames_are_64_bytes_with_30_samples_and_reassemble_exactly():
     frames = wire.block_to_can(p, 0x100, first_frame_seq=5)
     assert len(frames) == 1 + 34  # ceil(1000/30) data frames after one info frame
     assert all(len(f.data) == 64 for f in frames)
-    assert frames[0].arbitration_id == 0x110 and {f.arbitration_id for f in frames[1:]} == {0x100}
+    assert frames[0].arbitration_id == 0x500 and {f.arbitration_id for f in frames[1:]} == {0x100}
     assert [struct.unpack_from("<I", f.data)[0] for f in frames[1:]] == list(range(5, 5 + 34))
     r = wire.CanReassembler([0x100])
     results = [r.feed(f.arbitration_id, f.data) for f in frames]
@@ -152,7 +152,7 @@ def test_can_reassembler_counts_malformed_frames():
     r = wire.CanReassembler([0x100])
     assert r.feed(0x100, b"\0" * 8) is None          # classic-CAN length
     assert r.feed(0x200, b"\0" * 64) is None         # unknown id
-    assert r.feed(0x110, b"\0" * 64) is None         # info frame with version 0, fs 0
+    assert r.feed(0x500, b"\0" * 64) is None         # info frame with version 0, fs 0
     assert r.stats.malformed == 3
     assert r.feed(0x100, b"\0" * 64) is None         # data without a block in progress
     assert r.stats.orphan_frames == 1
@@ -162,7 +162,7 @@ def test_can_rejects_float32_and_bad_ids():
     with pytest.raises(WireError, match="int16"):
         wire.block_to_can(wire.encode(_block(n=30), dtype="float32"), 0x100, 0)
     with pytest.raises(WireError, match="11-bit"):
-        wire.block_to_can(wire.encode(_block(n=30)), 0x7F0, 0)
+        wire.block_to_can(wire.encode(_block(n=30)), 0x400, 0)  # data ids are the lower half
 
 
 def test_dbc_describes_the_frames():
@@ -173,7 +173,7 @@ def test_dbc_describes_the_frames():
     p = wire.encode(b)
     h = wire.decode_header(p)
     frames = wire.block_to_can(p, 0x101, first_frame_seq=77)
-    info_msg = db.get_message_by_frame_id(0x111)
+    info_msg = db.get_message_by_frame_id(0x501)
     data_msg = db.get_message_by_frame_id(0x101)
     assert info_msg.is_fd and data_msg.is_fd and info_msg.length == data_msg.length == 64
     info = info_msg.decode(frames[0].data)

@@ -217,8 +217,9 @@ def test_zenoh_through_a_router_process():
 
 
 def test_can_udp_multicast_across_processes():
+    # paced at 5000 frames/s (the 2880 frames take ~0.6 s): the receiving test process shares 2 busy cores
     opts = {"interface": "udp_multicast", "port": free_udp_port(), "multicast_interface": "127.0.0.1",
-            "ids": CAN_IDS}
+            "ids": CAN_IDS, "pace_frames_per_s": 5000}
     try:
         rx = make_transport("can", opts)
     except Exception as exc:  # no multicast on this host's loopback

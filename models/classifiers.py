@@ -52,8 +52,34 @@ GAIN_DEPENDENT = ("rms", "peak")
 
 
 def default_features() -> tuple[str, ...]:
-    """The dimensionless subset of `feature_names()` a model uses unless told otherwise."""
+    """The dimensionless subset of `feature_names()` (every feature but RMS and peak)."""
     return tuple(n for n in feature_names() if n not in GAIN_DEPENDENT)
+
+
+def feature_set(name: str) -> tuple[str, ...]:
+    """Named feature subsets of `feature_names()`.
+
+    ``envelope``: the envelope-domain features only (line SNRs, modulation indices, envelope kurtosis) —
+    normalised by construction, they transfer best between machines (docs/classifiers.md);
+    ``envelope+time``: plus the dimensionless time statistics; ``dimensionless``: everything but RMS
+    and peak (adds the kurtogram and octave-band features, which describe the machine's structure as
+    much as the bearing); ``all``: every feature.
+    """
+    names = feature_names()
+    env = tuple(n for n in names if n.startswith("env_"))
+    sets = {
+        "envelope": env,
+        "envelope+time": env + tuple(n for n in ("crest", "kurtosis", "skewness", "shape_factor",
+                                                 "impulse_factor")),
+        "dimensionless": default_features(),
+        "all": names,
+    }
+    if name not in sets:
+        raise InputError(f"unknown feature set {name!r}: one of {', '.join(sets)}")
+    return sets[name]
+
+
+FEATURE_SETS = ("envelope", "envelope+time", "dimensionless", "all")
 
 
 def make_pipeline(kind: str, random_state: int = 0) -> Pipeline:

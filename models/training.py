@@ -186,24 +186,75 @@ def dataset_from_recordings(recordings: Iterable[Recording], *, window_s: float 
 
 @dataclass(frozen=True)
 class RigCase:
-    """One simulated recording of the design: parameters, defects, speed, and its label."""
+    """One simulated recording of the design: parameters, defects, speed, background, and its label.
+
+    ``reference`` is the defect set that fixes the background level (`background_level`): the case's own
+    defects, or for a healthy case the defect a faulty case would have had (drawn the same way, never
+    simulated into the signal).
+    """
 
     name: str
     label: str
     params: RigParameters
     defects: tuple[Defect, ...]
+    reference: tuple[Defect, ...]
     rpm: float
     fs: float
     duration_s: float
+    fault_to_background_db: float
+    background_seed: int
     factors: dict
 
     def simulate(self) -> Recording:
-        """Run the rig (sensor path on) and return channel 0 (the load direction) as a `Recording`."""
+        """Run the rig (sensor path on), add the machine background, return channel 0 (load direction)."""
         sim = simulate(self.params, self.defects, rpm=self.rpm, duration_s=self.duration_s, fs=self.fs,
                        sensor=True)
-        return Recording(x=sim.accel_ms2[:, 0].copy(), fs=sim.fs, shaft_hz=self.rpm / 60.0,
-                         geometry=self.params.bearing, label=self.label, name=self.name, source="rig",
-                         condition=self.factors)
+        x = sim.accel_ms2[:, 0]
+        if self.reference == self.defects:
+            ref_rms = _rms(x)
+        else:
+            ref = simulate(self.params, self.reference, rpm=self.rpm, duration_s=min(self.duration_s, 0.5),
+                           fs=self.fs, sensor=True)
+            ref_rms = _rms(ref.accel_ms2[:, 0])
+        level = ref_rms / 10.0 ** (self.fault_to_background_db / 20.0)
+        bg = machine_background(x.size, self.fs, self.rpm / 60.0, level, np.random.default_rng(self.background_seed))
+        return Recording(x=x + bg, fs=sim.fs, shaft_hz=self.rpm / 60.0, geometry=self.params.bearing,
+                         label=self.label, name=self.name, source="rig", condition=self.factors)
+
+
+def _rms(x: np.ndarray) -> float:
+    return float(np.sqrt(np.mean((x - x.mean()) ** 2)))
+
+
+def machine_background(n: int, fs: float, shaft_hz: float, rms: float, rng: np.random.Generator) -> np.ndarray:
+    """Vibration of the rest of the machine as a bearing accelerometer records it, shape (n,), RMS ``rms``.
+
+    The rig models one bearing; a real housing also carries the motor's and the structure's vibration,
+    which is what a healthy bearing's record mostly consists of (Randall & Antoni 2011 §1: the bearing
+    signal is weak beside gears, shafts and other sources). Two parts:
+
+    * coloured Gaussian noise: white noise shaped by a random smooth magnitude response (log-gains drawn
+      per octave, s.d. 6 dB, interpolated over log-frequency) — 70–95 % of the power;
+    * shaft harmonics 1–5 × fr with random amplitudes and phases (unbalance, misalignment,
+      looseness) — the rest. A discrete component the diagnosis's pre-whitening exists to remove.
+    """
+    white = rng.standard_normal(n)
+    spec = np.fft.rfft(white)
+    f = np.fft.rfftfreq(n, 1.0 / fs)
+    edges = fs / 2 / 2.0 ** np.arange(10, -1, -1)  # octave centres from fs/2048 to fs/2
+    gains_db = rng.normal(0.0, 6.0, edges.size)
+    shape_db = np.interp(np.log(np.maximum(f, edges[0])), np.log(edges), gains_db)
+    noise = np.fft.irfft(spec * 10.0 ** (shape_db / 20.0), n)
+    noise /= _rms(noise)
+    t = np.arange(n) / fs
+    tones = np.zeros(n)
+    for h in range(1, 6):
+        if h * shaft_hz < 0.45 * fs:
+            tones += rng.lognormal(0.0, 1.0) / h * np.cos(2 * np.pi * h * shaft_hz * t + rng.uniform(0, 2 * np.pi))
+    tone_share = rng.uniform(0.05, 0.3)  # of the power
+    tones *= math.sqrt(tone_share) / max(_rms(tones), 1e-300)
+    out = math.sqrt(1.0 - tone_share) * noise + tones
+    return out * (rms / _rms(out))
 
 
 #: Bearings of the design: the paper's, CWRU's drive and fan end, and two common sizes around them, so
@@ -217,7 +268,8 @@ def _log_uniform(rng: np.random.Generator, lo: float, hi: float) -> float:
 
 def rig_design(n_cases: int, *, seed: int = 0, bearings: Sequence[str] = DESIGN_BEARINGS,
                rpm_range: tuple[float, float] = (900.0, 3600.0), fs: float = 12_000.0,
-               duration_s: float = 2.0, secondary_fraction: float = 0.2) -> list[RigCase]:
+               duration_s: float = 2.0, secondary_fraction: float = 0.2,
+               fault_to_background_db: tuple[float, float] = (-10.0, 20.0)) -> list[RigCase]:
     """A randomised (Monte Carlo) design of rig recordings, balanced over the four labels.
 
     Factors and their ranges (uniform, or log-uniform where a quantity spans decades):
@@ -227,20 +279,25 @@ def rig_design(n_cases: int, *, seed: int = 0, bearings: Sequence[str] = DESIGN_
     ============================  =====================================  ======================================
     bearing                       `DESIGN_BEARINGS`                      orders, not one bearing's Hz
     speed                         ``rpm_range`` (uniform)                CWRU runs at 1730–1797 rpm
-    radial load                   2–200 N (log)                          from the paper's 6 N to a loaded shaft
+    radial load                   20–1000 N (log)                        a light to a loaded rotor
     radial clearance              0–20 µm                                C2 to C3 deep-groove clearances
     damping                       500–3000 N·s/m (log)                   around the calibrated 1000
     defect width                  0.3–2× the paper's (log)               0.007–0.021 in CWRU spalls ≈ 0.2–0.5 mm
-    defect depth (bump height)    0.05–3× the calibrated default (log)   from buried in noise to dominant
+    defect depth (bump height)    0.05–3× the calibrated default (log)   shallow to deep
     defect shape                  bump or pit (equal odds)               the paper's and a physical spall
     secondary defect              ``secondary_fraction`` of faulty       another kind at ≤ 0.3× the depth
     sensor resonance              1.5–5.5 kHz (log)                      housing modes below 6 kHz (ANALYSIS_FS)
     resonance damping ratio       1–8 % (log)
     sensor gain                   0.1–10 (log)                           units and gains differ by machine
-    sensor noise                  0.01–1 m/s² RMS × gain (log)           from a quiet lab to a noisy plant
+    fault-to-background ratio     ``fault_to_background_db`` (uniform)   from buried in the machine's
+                                                                         vibration to dominating it
     ============================  =====================================  ======================================
 
-    The label is the primary defect's (a secondary defect is a much smaller one of another kind).
+    The background (`machine_background`) level is set from the RMS of the case's defect signal (for a
+    healthy case: of the defect it would have had), so healthy and faulty cases share one distribution
+    of background levels and a healthy record is what it is on a real machine: the background plus a
+    bearing vibration far below it. The label is the primary defect's (a secondary defect is a much
+    smaller one of another kind).
     """
     if n_cases < 4:
         raise InputError("a rig design needs at least 4 cases (one per label)")
@@ -255,26 +312,31 @@ def rig_design(n_cases: int, *, seed: int = 0, bearings: Sequence[str] = DESIGN_
         gain = _log_uniform(rng, 0.1, 10.0)
         sensor = SensorPath(
             resonance_hz=_log_uniform(rng, 1500.0, 5500.0), damping_ratio=_log_uniform(rng, 0.01, 0.08),
-            gain=gain, noise_ms2_rms=gain * _log_uniform(rng, 0.01, 1.0), seed=int(rng.integers(2**31)),
+            # The accelerometer's own noise floor (~3 mg over the band); the machine background on top.
+            gain=gain, noise_ms2_rms=gain * 0.03, seed=int(rng.integers(2**31)),
         )
         params = RigParameters(
-            bearing=g, load_n=_log_uniform(rng, 2.0, 200.0), clearance_m=float(rng.uniform(0.0, 20e-6)),
+            bearing=g, load_n=_log_uniform(rng, 20.0, 1000.0), clearance_m=float(rng.uniform(0.0, 20e-6)),
             damping_ns_per_m=_log_uniform(rng, 500.0, 3000.0), sensor=sensor,
         )
-        defects: list[Defect] = []
+        ref_kind = kind or kinds[1 + int(rng.integers(3))]
+        primary = _random_defect(rng, ref_kind, g, 1.0)
+        reference = [primary]
         factors = {"bearing": g.name, "rpm": rpm, "load_n": params.load_n, "clearance_m": params.clearance_m,
-                   "resonance_hz": sensor.resonance_hz, "gain": gain, "noise_ms2_rms": sensor.noise_ms2_rms}
-        if kind is not None:
-            defects.append(_random_defect(rng, kind, g, 1.0))
-            factors["defect"] = kind
-            factors["depth_m"] = defects[0].depth
-            factors["width_m"] = defects[0].width
-            if rng.uniform() < secondary_fraction:
-                other = [k for k in ("outer", "inner", "ball") if k != kind][int(rng.integers(2))]
-                defects.append(_random_defect(rng, other, g, 0.3 * rng.uniform(0.1, 1.0)))
-                factors["secondary"] = other
+                   "resonance_hz": sensor.resonance_hz, "gain": gain,
+                   "reference_defect": ref_kind, "depth_m": primary.depth, "width_m": primary.width,
+                   "shape": primary.shape}
+        if kind is not None and rng.uniform() < secondary_fraction:
+            other = [k for k in ("outer", "inner", "ball") if k != kind][int(rng.integers(2))]
+            reference.append(_random_defect(rng, other, g, 0.3 * rng.uniform(0.1, 1.0)))
+            factors["secondary"] = other
+        fbr = float(rng.uniform(*fault_to_background_db))
+        factors["fault_to_background_db"] = fbr
+        defects = tuple(reference) if kind is not None else ()
         cases.append(RigCase(name=f"rig-{seed}-{i:04d}", label=RIG_LABEL[kind], params=params,
-                             defects=tuple(defects), rpm=rpm, fs=fs, duration_s=duration_s, factors=factors))
+                             defects=defects, reference=tuple(reference), rpm=rpm, fs=fs,
+                             duration_s=duration_s, fault_to_background_db=fbr,
+                             background_seed=int(rng.integers(2**31)), factors=factors))
     return cases
 
 
@@ -360,12 +422,16 @@ def evaluate(model, test: Dataset) -> dict:
 
 
 def cross_validate_by_group(make_model: Callable[[], object], data: Dataset, *,
-                            extra_train: Dataset | None = None, progress: Progress | None = None) -> dict:
+                            extra_train: Dataset | None = None, train_data: Dataset | None = None,
+                            progress: Progress | None = None) -> dict:
     """Leave-one-group-out: for each group of ``data``, fit on the other groups (plus ``extra_train``)
     and predict that group's windows. Returns `evaluate`'s dict over the out-of-group predictions.
 
-    ``make_model()`` returns a fresh, unfitted estimator with ``fit(X, y, groups)``.
+    ``make_model()`` returns a fresh, unfitted estimator with ``fit(X, y, groups)``. ``train_data``
+    (default ``data``) is where the training windows of the other groups come from — e.g. the same
+    recordings cut into overlapping windows, while ``data`` holds the non-overlapping test windows.
     """
+    source = data if train_data is None else train_data
     groups = list(dict.fromkeys(data.groups))
     if len(groups) < 2:
         raise InputError("cross-validation by group needs at least 2 groups")
@@ -375,7 +441,7 @@ def cross_validate_by_group(make_model: Callable[[], object], data: Dataset, *,
         if progress is not None:
             progress(f"fold {i + 1}/{len(groups)}: hold out {g}")
         test_m = data.groups == g
-        train = data.subset(~test_m)
+        train = source.subset(source.groups != g)
         if extra_train is not None:
             train = concat([train, extra_train])
         model = make_model()

@@ -23,6 +23,8 @@ COMMAND_MODULES = [
     "monitor.cli.simulate",
     "monitor.cli.diagnose",
     "monitor.cli.validate",
+    "monitor.cli.train",
+    "monitor.cli.evaluate",
     "monitor.cli.demo",
     "monitor.cli.run",
     "monitor.cli.rig",

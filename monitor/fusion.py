@@ -1,0 +1,217 @@
+"""The fused verdict: envelope matching + response-surface residuals + classifier probabilities → one `Diagnosis`.
+
+Built on the assessor hook of `monitor.diagnosis` (read its docstring): every part returns per-fault
+log-odds against healthy (nats), `monitor.diagnosis.fuse` adds them and takes a softmax. The parts:
+
+* ``envelope`` — `monitor.diagnosis.EnvelopeAssessor` (always on): line families in the squared
+  envelope spectrum;
+* ``rsm`` — `monitor.rsm_assessor.RsmAssessor`: residuals of the measured responses against the rig's
+  fitted response surfaces per hypothesis; it abstains (no scores) outside the surfaces' range (another
+  bearing, speed or sensor chain);
+* ``classifier`` — `ClassifierAssessor`: the calibrated probabilities of the shipped (or given)
+  classifier ensemble on `monitor.dsp.features` vectors of the record, as ``log(p_fault / p_healthy)``.
+
+Adding log-odds is the naive-Bayes combination: exact if each part's log-odds are calibrated and the
+parts are conditionally independent given the fault. Neither holds exactly (all parts read one signal),
+so the fused probability is reported with the evidence of each part, and two guards make it honest:
+
+* **disagreement** — if two parts each put ≥ `DISAGREE_P` on *different* labels, the verdict is
+  ``unknown`` (reason names both): a confident contradiction means one part is outside what it knows;
+* **out of range** — the classifier abstains when the record's features lie outside its training data
+  (`ClassifierAssessor.out_of_range`); if the parts that remain are not decisive (top probability below
+  `DECISIVE_P`), the verdict is ``unknown`` with that reason.
+
+The result's ``model_versions`` name every part used (the classifier by its card's SHA-256 prefix and
+feature version), ``provenance["assessor_notes"]`` keep each part's evidence and probabilities.
+"""
+from __future__ import annotations
+
+import math
+from typing import Any, Sequence
+
+import numpy as np
+
+from monitor.diagnosis import FAULTS, AnalysisContext, Assessment, Diagnosis, diagnose_signal, fuse
+from simulator.geometry import BearingGeometry
+
+#: Two parts each this sure of different labels → ``unknown``.
+DISAGREE_P = 0.9
+#: Without the classifier (out of range), the rest must be this sure, else ``unknown``.
+DECISIVE_P = 0.9
+#: Log-odds of one part are clipped to ±this many nats: a calibrated probability of 1e-4 is already
+#: beyond what a few hundred training recordings can support.
+MAX_NATS = math.log(1e4)
+#: A feature counts as out of range beyond this many training standard deviations from the training
+#: mean; a record is out of range if more than `OOR_FRACTION` of the features are (a few outliers are
+#: normal for a heavy-tailed SNR; a quarter means another kind of signal).
+OOR_SIGMA = 8.0
+OOR_FRACTION = 0.25
+
+PARTS = ("envelope", "rsm", "classifier")
+
+
+def _softmax_of(assessment: Assessment) -> dict[str, float]:
+    return fuse([assessment], [1.0])
+
+
+class ClassifierAssessor:
+    """Assessor wrapping a fitted `models.classifiers.EnsembleClassifier` (or `FaultClassifier`).
+
+    The record in ``ctx.x`` is cut into windows of `models.training.window_length_s` (≥ 1 s, 4/FTF; the
+    whole record if shorter but long enough) every half window; features at the refined shaft speed;
+    the window probabilities are combined as the mean log-probability (`models.training.recording_verdicts`).
+
+    Parameters
+    ----------
+    model : fitted classifier, or None for the shipped artifact (`models.artifacts.load_classifier`).
+    card : its model card (from `load_classifier`), for the version string.
+    weight : multiplier of the scores in the fusion.
+    """
+
+    name = "classifier"
+
+    def __init__(self, model: Any = None, card: dict | None = None, *, weight: float = 1.0):
+        if model is None:
+            from models.artifacts import load_classifier
+
+            model, card = load_classifier()
+        self.model = model
+        self.card = card or {}
+        self.weight = float(weight)
+        sha = str(self.card.get("sha256", "unsaved"))[:12]
+        self.version = f"{sha}/features-{getattr(model, 'feature_version_', '?')}"
+
+    def out_of_range(self, X: np.ndarray) -> tuple[bool, float]:
+        """(out of range?, fraction of features beyond `OOR_SIGMA`) against the first member's scaler."""
+        members = getattr(self.model, "members_", [self.model])
+        m = members[0]
+        pipe = m.model_.calibrated_classifiers_[0].estimator
+        scaler = pipe.named_steps["scale"]
+        z = np.abs((X[:, m.columns_] - scaler.mean_) / scaler.scale_)
+        frac = float(np.mean(np.median(z, axis=0) > OOR_SIGMA))
+        return frac > OOR_FRACTION, frac
+
+    def __call__(self, ctx: AnalysisContext) -> Assessment:
+        from models.training import Recording, recording_verdicts, windows_of
+        from monitor.dsp.features import extract_features, min_window_s
+        from simulator.errors import InputError
+
+        notes: dict[str, Any] = {}
+        try:
+            need = min_window_s(ctx.geometry, ctx.shaft_hz)
+            dur = ctx.x.size / ctx.fs
+            w_s = max(1.0, need) if dur >= max(1.0, need) else dur
+            rec = Recording(x=np.asarray(ctx.x, dtype=float), fs=ctx.fs, shaft_hz=ctx.shaft_hz,
+                            geometry=ctx.geometry, label="healthy", name="record")
+            X = np.vstack([extract_features(w, ctx.fs, ctx.geometry, ctx.shaft_hz).values
+                           for w in windows_of(rec, w_s, 0.5 * w_s)])
+        except InputError as exc:
+            return Assessment(assessor=self.name, version=self.version, scores={},
+                              notes={"applicable": False, "reasons": [str(exc)]})
+        oor, frac = self.out_of_range(X)
+        notes["out_of_range_fraction"] = round(frac, 3)
+        if oor:
+            notes.update(applicable=False, out_of_range=True,
+                         reasons=[f"{frac:.0%} of the features lie > {OOR_SIGMA:g} s.d. outside the training data"])
+            return Assessment(assessor=self.name, version=self.version, scores={}, notes=notes)
+        proba = self.model.predict_proba(X)
+        classes = [str(c) for c in self.model.classes_]
+        v = recording_verdicts(proba, classes, np.array(["record"] * X.shape[0]))["record"]
+        p = v["probabilities"]
+        floor = math.exp(-MAX_NATS)
+        p_h = max(p.get("healthy", floor), floor)
+        scores = {}
+        for fault in FAULTS:
+            if fault in p:
+                scores[fault] = float(np.clip(math.log(max(p[fault], floor) / p_h), -MAX_NATS, MAX_NATS))
+        notes.update(applicable=True, windows=int(X.shape[0]), probabilities={k: round(x, 4) for k, x in p.items()},
+                     predicted=v["predicted"])
+        if hasattr(self.model, "member_proba"):
+            notes["members"] = {
+                kind: {c: round(float(x), 4) for c, x in zip(classes, pm.mean(axis=0))}
+                for kind, pm in self.model.member_proba(X).items()
+            }
+        return Assessment(assessor=self.name, version=self.version, scores=scores, notes=notes)
+
+
+def fused_diagnosis(
+    x: np.ndarray, fs: float, geometry: BearingGeometry, shaft_hz: float, *,
+    parts: Sequence[str] = PARTS, classifier: ClassifierAssessor | None = None, rsm: Any = None,
+    provenance: dict | None = None, config=None,
+) -> Diagnosis:
+    """`diagnose_signal` with the chosen parts fused, and the disagreement / out-of-range guards.
+
+    Parameters
+    ----------
+    x, fs, geometry, shaft_hz : as `monitor.diagnosis.diagnose_signal`.
+    parts : subset of `PARTS` (``envelope`` is always on): e.g. ``("envelope",)`` for the ablation.
+    classifier : a `ClassifierAssessor` (default: the shipped artifact) when ``"classifier"`` in parts.
+    rsm : an `monitor.rsm_assessor.RsmAssessor` (default: the shipped bundle, channel in m/s²) when
+        ``"rsm"`` in parts.
+    """
+    from simulator.errors import InputError
+
+    unknown_parts = [p for p in parts if p not in PARTS]
+    if unknown_parts:
+        raise InputError(f"unknown fusion part(s) {unknown_parts}: choose from {', '.join(PARTS)}")
+    assessors = []
+    if "rsm" in parts:
+        if rsm is None:
+            from monitor.rsm_assessor import RsmAssessor
+
+            from simulator.params import G
+
+            rsm = RsmAssessor(scale_to_g=1.0 / G)
+        assessors.append(rsm)
+    if "classifier" in parts:
+        assessors.append(classifier if classifier is not None else ClassifierAssessor())
+    recorded: dict[str, dict[str, float]] = {}
+    wrapped = [_Recorder(a, recorded, with_envelope=(i == 0)) for i, a in enumerate(assessors)]
+    if not wrapped:
+        wrapped = [_Recorder(None, recorded, with_envelope=True)]
+    d = diagnose_signal(x, fs, geometry, shaft_hz, assessors=wrapped, provenance=provenance, config=config)
+    if d.fault == "unknown":  # a sensor problem: nothing to fuse
+        return d
+    notes = d.provenance.get("assessor_notes", {})
+    per_part = {name: _softmax_of(Assessment(assessor=name, version="", scores=sc))
+                for name, sc in recorded.items() if sc}
+    confident = {name: max(p, key=p.get) for name, p in per_part.items() if max(p.values()) >= DISAGREE_P}
+    labels = set(confident.values())
+    reason = None
+    if len(labels) > 1:
+        reason = "parts disagree: " + ", ".join(f"{n} says {lab} ({per_part[n][lab]:.2f})"
+                                              for n, lab in confident.items())
+    clf_notes = notes.get("classifier", {})
+    if reason is None and "classifier" in parts and clf_notes.get("out_of_range") and d.confidence < DECISIVE_P:
+        reason = "out of the classifier's range (" + "; ".join(clf_notes.get("reasons", [])) + \
+                 f") and the other parts are not decisive ({d.fault} at {d.confidence:.2f})"
+    update: dict[str, Any] = {"provenance": {**d.provenance, "fusion": {
+        "parts": list(parts), "part_probabilities": per_part, "disagree_p": DISAGREE_P, "decisive_p": DECISIVE_P}}}
+    if reason is not None:
+        update.update(fault="unknown", confidence=1.0 - max(d.probabilities.values()) if d.probabilities else 0.0,
+                      reason=reason, severity="unknown")
+    return d.model_copy(update=update)
+
+
+class _Recorder:
+    """Pass-through assessor that keeps each part's scores for the guards (and, first in line, computes
+    the envelope assessor's scores from the same context: diagnose_signal keeps only its notes)."""
+
+    def __init__(self, inner: Any, store: dict, *, with_envelope: bool):
+        self.inner = inner
+        self.store = store
+        self.with_envelope = with_envelope
+        self.name = inner.name if inner is not None else "fusion"
+        self.version = inner.version if inner is not None else "1"
+        self.weight = getattr(inner, "weight", 1.0) if inner is not None else 0.0
+
+    def __call__(self, ctx: AnalysisContext) -> Assessment:
+        from monitor.diagnosis import EnvelopeAssessor
+
+        if self.with_envelope:
+            self.store["envelope"] = dict(EnvelopeAssessor()(ctx).scores)
+        if self.inner is None:
+            return Assessment(assessor=self.name, version=self.version, scores={})
+        a = self.inner(ctx)
+        self.store[a.assessor] = dict(a.scores)
+        return a

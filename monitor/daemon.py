@@ -133,6 +133,7 @@ class Window:
     samples: np.ndarray
     fs: float
     t0_ns: int
+    index: int = 0  # position among this channel's windows: results are released in this order
     enqueued: float = field(default_factory=time.monotonic)
 
     @property
@@ -198,6 +199,9 @@ class Daemon:
         self._own_publisher = False
         self.recorder = None
         self._pool = None
+        self._order_lock = threading.RLock()
+        self._next_index: dict[str, int] = {}
+        self._done: dict[str, dict[int, tuple]] = {}
         for b in config.bearings:
             self.engine.machine(keys.bearing_prefix(self.site, b.machine, b.id), bearing=b.id, machine=b.machine,
                                 site=self.site)
@@ -467,9 +471,10 @@ class Daemon:
             buf = self._buffers[key] = WindowBuffer(length, hop)
         axis = keys.parse_raw_key(key).axis
         for x, t0 in buf.push(samples, header.t0_ns, header.fs):
+            index = ch.windows
             ch.windows += 1
             try:
-                item = Window(key, bearing, axis, x, header.fs, t0)
+                item = Window(key, bearing, axis, x, header.fs, t0, index)
                 if self.backpressure:
                     while not self._stop.is_set():
                         try:
@@ -481,6 +486,7 @@ class Daemon:
                     self._queue.put_nowait(item)
             except queue.Full:
                 self.counters["windows_dropped"] += 1
+                self._release(key, index, None, None)  # the hole must not hold back later windows
                 if self.counters["windows_dropped"] == 1:
                     log.warning("analysis cannot keep up: dropping windows (counted in status)")
 
@@ -538,6 +544,7 @@ class Daemon:
                     return
                 self._analyse_window(item)
             except Exception as exc:  # one bad window never kills the worker
+                self._release(item.key, item.index, None, None)
                 self.counters["analysis_errors"] += 1
                 self.last_error = f"{type(exc).__name__}: {exc}"
                 if self.counters["analysis_errors"] == 1 or not isinstance(exc, BearingMonitorError):
@@ -556,6 +563,31 @@ class Daemon:
         else:
             d = self.analyse(w.samples, w.fs, b.bearing_geometry, shaft_hz, provenance=prov)
         self.counters["windows_analysed"] += 1
+        self._release(w.key, w.index, w, d)
+
+    def _release(self, key: str, index: int, w: Window | None, d: Any) -> None:
+        """Hand results on in window order per channel, whichever worker finished first.
+
+        With several analysis threads or processes, window k+1 may finish before window k; the alert state
+        machine needs them in order (persistence counts consecutive windows). A dropped or failed window
+        (``w is None``) fills its slot so that the windows after it are not held back.
+        """
+        with self._order_lock:
+            if index < self._next_index.get(key, 0):  # already released (a failure while emitting it)
+                return
+            done = self._done.setdefault(key, {})
+            done[index] = (w, d)
+            nxt = self._next_index.get(key, 0)
+            while nxt in done:
+                ww, dd = done.pop(nxt)
+                nxt += 1
+                self._next_index[key] = nxt
+                if ww is not None:
+                    self._emit(ww, dd)
+
+    def _emit(self, w: Window, d: Any) -> None:
+        """Publish, record and print one window's diagnosis and feed the alert state machine."""
+        b = w.bearing
         body = d.model_dump(mode="json") if hasattr(d, "model_dump") else dict(d)
         msg = {"bearing": b.id, "machine": b.machine, "site": self.site, "axis": w.axis, "key": w.key,
                "time": iso_time(w.t_end_ns), "window_start_ns": w.t0_ns, "window_end_ns": w.t_end_ns, **body}

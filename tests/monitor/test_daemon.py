@@ -218,3 +218,32 @@ def test_a_channel_that_goes_quiet_is_reported(tmp_path):
             assert wait_for(lambda: d.status()["state"] == "running", 3)
     finally:
         d.stop()
+
+
+def test_results_are_released_in_window_order_with_several_workers(tmp_path):
+    """Three analysis threads finishing out of order: diagnoses and the alert state machine still see each
+    channel's windows in order (persistence counts consecutive windows)."""
+    rng = np.random.default_rng(7)
+    delays = iter(rng.uniform(0, 0.03, size=1000))
+
+    def jittery(*a, **k):
+        time.sleep(next(delays))
+        return rms_analyse(*a, **k)
+
+    cfg = config(tmp_path, "daemon-order", limits={"analysis_workers": 3})
+    events = []
+    d = Daemon(cfg, analyse=jittery, on_event=lambda k, m: events.append((k, m))).start()
+    try:
+        assert d.wait_ready()
+        with make_transport("virtual", channel="daemon-order") as tx:
+            for seq in range(40):
+                tx.send(SPALLED, block(seq, 5.0 if seq < 20 else 1.0))  # faulty for 1 s, then healthy
+                tx.send(HEALTHY, block(seq, 1.0))
+            assert wait_for(lambda: d.counters["windows_analysed"] == 38, 10)
+            assert wait_for(lambda: len([1 for k, _ in events if k == "diagnosis"]) == 38, 5)
+    finally:
+        d.stop()
+    for key in (SPALLED, HEALTHY):
+        starts = [m["window_start_ns"] for k, m in events if k == "diagnosis" and m["key"] == key]
+        assert starts == sorted(starts) and len(starts) == 19
+    assert [(m["bearing"], m["state"]) for k, m in events if k == "alert"] == [("spalled", "alarm"), ("spalled", "ok")]

@@ -131,8 +131,9 @@ def publish_rig(config: RigConfig, transport: Transport, *, duration_s: float | 
                 on_block: Callable[[str, bytes], None] | None = None) -> int:
     """Run every bearing of ``config`` and send its blocks on ``transport`` until ``duration_s`` or ``stop``.
 
-    Returns the number of blocks sent. With ``realtime`` block k of every stream leaves no earlier than
-    k·block_s after the start (the wall clock of real sensors); otherwise as fast as the rig runs.
+    Returns the number of blocks sent. With ``realtime`` block k of every stream (samples k·block_s to
+    (k+1)·block_s) leaves when its last sample is due, (k+1)·block_s after the start, as from a real sensor;
+    otherwise as fast as the rig runs.
     """
     stop = stop or threading.Event()
     rigs = [(s, s.build(), self_keys) for s in config.bearings for self_keys in [config.keys_of(s)]]
@@ -143,20 +144,22 @@ def publish_rig(config: RigConfig, transport: Transport, *, duration_s: float | 
     while not stop.is_set():
         if duration_s is not None and k * config.block_s >= duration_s:
             break
+        out = []
         for s, rig, ks in rigs:
             n = max(1, round(config.block_s * s.fs_hz))
             t0_ns = start_wall_ns + round(rig.samples * 1e9 / rig.fs)
             block = rig.read(n)
             for axis, key in zip(s.axes, ks):
                 col = AXES.index(axis)
-                payload = wire.encode_array(block.accel_ms2[:, col], rig.fs, t0_ns, block.seq, dtype="int16")
-                transport.send(key, payload)
-                if on_block is not None:
-                    on_block(key, payload)
-                sent += 1
+                out.append((key, wire.encode_array(block.accel_ms2[:, col], rig.fs, t0_ns, block.seq, dtype="int16")))
         k += 1
-        if realtime:
+        if realtime:  # like a sensor: a block leaves once its last sample has been taken
             delay = start + k * config.block_s - time.monotonic()
-            if delay > 0:
-                stop.wait(delay)
+            if delay > 0 and stop.wait(delay):
+                break
+        for key, payload in out:
+            transport.send(key, payload)
+            if on_block is not None:
+                on_block(key, payload)
+            sent += 1
     return sent

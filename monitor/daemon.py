@@ -310,6 +310,9 @@ class Daemon:
             pub.declare_queryable(keys.status_key(self.site, cfg.gateway.id), lambda: json.dumps(self.status()).encode())
             pub.declare_queryable(keys.alerts_state_key(self.site, cfg.gateway.id), self._alerts_state)
             pub.declare_token(keys.alive_key(self.site, cfg.gateway.id))
+        if pub is not None and own and cfg.transport.kind == "mcap" and self.by_key:
+            # Replay republishing: give subscribers a moment to match, or the first blocks go nowhere.
+            pub.wait_ready(next(iter(self.by_key)), timeout=2.0)
 
     def _alerts_state(self) -> bytes:
         return json.dumps([s.model_dump(mode="json") for s in self.engine.snapshot()]).encode()
@@ -465,7 +468,7 @@ class Daemon:
         if self.on_raw is not None:
             self.on_raw(key, payload)
         buf = self._buffers.get(key)
-        if buf is None:
+        if buf is None or buf.fs != header.fs:  # window length and hop are in samples: rebuilt at a new rate
             length = max(1, round(self._window_spec[0] * header.fs))
             hop = max(1, min(length, round(self._window_spec[1] * header.fs)))
             buf = self._buffers[key] = WindowBuffer(length, hop)

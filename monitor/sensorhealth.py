@@ -117,8 +117,8 @@ class SensorHealth:
                     return self._raise(key, c, reason or "no diagnosis possible", time_ns)
                 return None
             c.unknown_run = 0
-            if not c.faulty:
-                return None
+            if not c.faulty or (c.since_ns is not None and time_ns <= c.since_ns):
+                return None  # windows of data from before the fault (still queued) prove nothing
             c.good_run += 1
             if c.good_run < p.clear_windows:
                 return None

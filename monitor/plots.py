@@ -409,3 +409,26 @@ def convergence_plot(rows: list[dict], path: Path) -> Path:
     fig.tight_layout()
     to_png(fig, path)
     return Path(path)
+
+
+def trend_panels(panels: Sequence[tuple[str, dict[str, tuple[np.ndarray, np.ndarray]], str]], *,
+                 width_in: float = 9.0, panel_height_in: float = 2.0):
+    """Stacked trend panels sharing the time axis: each ``(title, {name: (times_s, values)}, ylabel)``.
+
+    For `bearing-monitor trend`: quantities of different units (overall RMS, family evidence in dB,
+    probabilities) each get their own panel; every series keeps its own times (a quantity may be missing
+    in some windows).
+    """
+    fig, axes = figure(width_in, max(2.0, panel_height_in * len(panels)), nrows=len(panels), ncols=1,
+                       sharex=True, squeeze=False)
+    for ax, (title, series, ylabel) in zip(axes[:, 0], panels):
+        for i, (name, (t, v)) in enumerate(series.items()):
+            colour = next((c for fam, c in FAMILY_COLOURS.items() if name.startswith(fam + "_")), f"C{i}")
+            ax.plot(t, v, marker=".", ms=3, lw=0.8, label=name, color=colour)
+        ax.set_title(title)
+        ax.set_ylabel(ylabel)
+        if series:
+            ax.legend(loc="upper left", ncol=4)
+    axes[-1, 0].set_xlabel("time since the first window, s")
+    fig.tight_layout()
+    return fig, axes

@@ -30,6 +30,7 @@ COMMAND_MODULES = [
     "monitor.cli.rig",
     "monitor.cli.alerts",
     "monitor.cli.replay",
+    "monitor.cli.trend",
     "monitor.cli.status",
 ]
 

@@ -308,3 +308,23 @@ def test_sigkill_during_recording_is_salvaged_on_restart(tmp_path):
     lost_s = (kill_ns - last_end_ns) / 1e9
     print(f"SIGKILL: {lost_s:.3f} s of signal lost")
     assert 0 <= lost_s <= 1.3
+
+
+def test_replay_publish_republishes_raw_streams_and_diagnoses(zenoh_run):
+    from monitor.transports import make_transport
+
+    rec = zenoh_run["tmp"] / "rec"
+    raw_recorded = list(RecordingReader(rec).iter_messages(kinds=["raw"]))
+    port = free_port()
+    with make_transport("zenoh", mode="peer", listen=[f"tcp/127.0.0.1:{port}"], queue_size=100_000) as sub:
+        sub.subscribe("plant/e2e/**")
+        out = subprocess.run(BIN + ["replay", str(rec), "--publish", "--connect", f"tcp/127.0.0.1:{port}", "--quiet"],
+                             capture_output=True, text=True, cwd=REPO, timeout=60)
+        assert out.returncode == 0, out.stderr
+        got = []
+        while (m := sub.recv(0.5)) is not None:
+            got.append(m)
+    raw = [m.payload for m in got if "/accel/" in m.key]
+    assert raw == [m.data for m in raw_recorded]  # the recorded wire bytes, in order
+    n_diag = len([m for m in zenoh_run["live"] if m["type"] == "diagnosis"])
+    assert len([m for m in got if m.key.endswith("/diagnosis")]) == n_diag

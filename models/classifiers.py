@@ -149,6 +149,8 @@ class FaultClassifier(ClassifierMixin, BaseEstimator):
         Column indices of X used.
     feature_names_in_use_ : tuple of str
     feature_version_ : str
+    train_median_, train_scale_ : ndarray, shape (n_used,)
+        Median and robust standard deviation (IQR/1.349) of each used feature over the training rows.
     """
 
     def __init__(self, kind: str = "svm", features: tuple[str, ...] | None = None, grid: dict | None = None,
@@ -194,6 +196,12 @@ class FaultClassifier(ClassifierMixin, BaseEstimator):
         self.columns_, self.feature_names_in_use_ = self._columns(X.shape[1])
         self.feature_version_ = FEATURE_VERSION
         Xs = X[:, self.columns_]
+        # The training distribution of the features used, for out-of-range checks at run time.
+        # Robust scale: IQR/1.349 is the s.d. of a Gaussian, but ignores the heavy tails the SNR features
+        # have (a few very clean records), which would otherwise make everything look "in range".
+        self.train_median_ = np.median(Xs, axis=0)
+        q75, q25 = np.percentile(Xs, [75, 25], axis=0)
+        self.train_scale_ = np.maximum((q75 - q25) / 1.349, 1e-9)
         folds = _folds(y, groups, self.cv, self.random_state)
         base = make_pipeline(self.kind, self.random_state)
         grid = GRIDS[self.kind] if self.grid is None else self.grid
@@ -217,6 +225,14 @@ class FaultClassifier(ClassifierMixin, BaseEstimator):
             self.model_ = CalibratedClassifierCV(tuned, method=self.calibration, cv=folds, ensemble=False)
             self.model_.fit(Xs, y)
         return self
+
+    def out_of_range_fraction(self, X, sigma: float = 8.0) -> float:
+        """Fraction of the used features whose median over the rows of X lies more than ``sigma``
+        robust training standard deviations from the training median (0 = inside the training data)."""
+        check_is_fitted(self)
+        X = validate_data(self, X, reset=False)
+        z = np.abs(np.median(X[:, self.columns_], axis=0) - self.train_median_) / self.train_scale_
+        return float(np.mean(z > sigma))
 
     def predict_proba(self, X) -> np.ndarray:
         """Calibrated class probabilities, shape (n_samples, n_classes), columns in ``classes_`` order."""
@@ -270,6 +286,11 @@ class EnsembleClassifier(ClassifierMixin, BaseEstimator):
             self.members_.append(m.fit(X, y, groups))
         self.feature_version_ = FEATURE_VERSION
         return self
+
+    def out_of_range_fraction(self, X, sigma: float = 8.0) -> float:
+        """`FaultClassifier.out_of_range_fraction` of the first member (all share the training rows)."""
+        check_is_fitted(self)
+        return self.members_[0].out_of_range_fraction(X, sigma)
 
     def member_proba(self, X) -> dict[str, np.ndarray]:
         """Each member's probabilities (columns in ``classes_`` order), by kind."""

@@ -31,7 +31,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from monitor.diagnosis import FAULTS, AnalysisContext, Assessment, Diagnosis, diagnose_signal, fuse
+from monitor.diagnosis import FAULTS, AnalysisContext, Assessment, Diagnosis, diagnose_signal
 from simulator.geometry import BearingGeometry
 
 #: Two parts each this sure of different labels → ``unknown``.
@@ -50,8 +50,14 @@ OOR_FRACTION = 0.25
 PARTS = ("envelope", "rsm", "classifier")
 
 
-def _softmax_of(assessment: Assessment) -> dict[str, float]:
-    return fuse([assessment], [1.0])
+def _part_probabilities(scores: dict[str, float]) -> dict[str, float]:
+    """One part's own probabilities: softmax over healthy (logit 0) and the labels it scored — a label
+    it did not score (e.g. cage for a classifier trained without cage data) is not its opinion."""
+    logits = {"healthy": 0.0, **scores}
+    top = max(logits.values())
+    ex = {k: math.exp(v - top) for k, v in logits.items()}
+    total = sum(ex.values())
+    return {k: v / total for k, v in ex.items()}
 
 
 class ClassifierAssessor:
@@ -82,13 +88,8 @@ class ClassifierAssessor:
         self.version = f"{sha}/features-{getattr(model, 'feature_version_', '?')}"
 
     def out_of_range(self, X: np.ndarray) -> tuple[bool, float]:
-        """(out of range?, fraction of features beyond `OOR_SIGMA`) against the first member's scaler."""
-        members = getattr(self.model, "members_", [self.model])
-        m = members[0]
-        pipe = m.model_.calibrated_classifiers_[0].estimator
-        scaler = pipe.named_steps["scale"]
-        z = np.abs((X[:, m.columns_] - scaler.mean_) / scaler.scale_)
-        frac = float(np.mean(np.median(z, axis=0) > OOR_SIGMA))
+        """(out of range?, fraction of features beyond `OOR_SIGMA` training s.d.) of a record's windows."""
+        frac = float(self.model.out_of_range_fraction(X, OOR_SIGMA))
         return frac > OOR_FRACTION, frac
 
     def __call__(self, ctx: AnalysisContext) -> Assessment:
@@ -124,7 +125,7 @@ class ClassifierAssessor:
         for fault in FAULTS:
             if fault in p:
                 scores[fault] = float(np.clip(math.log(max(p[fault], floor) / p_h), -MAX_NATS, MAX_NATS))
-        notes.update(applicable=True, windows=int(X.shape[0]), probabilities={k: round(x, 4) for k, x in p.items()},
+        notes.update(applicable=True, windows=int(X.shape[0]), probabilities=dict(p),
                      predicted=v["predicted"])
         if hasattr(self.model, "member_proba"):
             notes["members"] = {
@@ -173,8 +174,7 @@ def fused_diagnosis(
     if d.fault == "unknown":  # a sensor problem: nothing to fuse
         return d
     notes = d.provenance.get("assessor_notes", {})
-    per_part = {name: _softmax_of(Assessment(assessor=name, version="", scores=sc))
-                for name, sc in recorded.items() if sc}
+    per_part = {name: _part_probabilities(sc) for name, sc in recorded.items() if sc}
     confident = {name: max(p, key=p.get) for name, p in per_part.items() if max(p.values()) >= DISAGREE_P}
     labels = set(confident.values())
     reason = None

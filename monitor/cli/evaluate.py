@@ -75,8 +75,8 @@ def run(args: argparse.Namespace) -> int:
     factory = make_model(args)
     if args.rig <= 0:
         raise InputError("evaluate needs rig data for the sim-to-real test: --rig N > 0")
-    rig, _ = build_datasets(argparse.Namespace(**{**vars(args), "data": []}), prog=progress)
     recs = load_manifest(Path(args.data_dir), args.bearing, prog=progress)
+    rig, _ = build_datasets(argparse.Namespace(**{**vars(args), "data": []}), prog=progress)
     test = dataset_from_recordings(recs, window_s=args.window_s, hop_s=None)
     train_windows = dataset_from_recordings(recs, window_s=args.window_s, hop_s=args.hop_s)
     out: dict = {"data": args.data_dir, "features": args.features, "kinds": args.kinds,

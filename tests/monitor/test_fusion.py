@@ -1,0 +1,129 @@
+"""Fusion: the classifier assessor's log-odds, the fused verdict on rig records, the disagreement and
+out-of-range guards, and the versions recorded."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from models.classifiers import EnsembleClassifier, feature_set
+from models.training import dataset_from_recordings, rig_design, rig_recordings
+from monitor.fusion import ClassifierAssessor, fused_diagnosis
+from simulator.errors import InputError
+
+
+@pytest.fixture(scope="module")
+def rig():
+    cases = rig_design(48, seed=21, bearings=("6205",), duration_s=1.0, rpm_range=(1500.0, 3000.0),
+                       fault_to_background_db=(5.0, 20.0))
+    recs = rig_recordings(cases)
+    return recs, dataset_from_recordings(recs)
+
+
+@pytest.fixture(scope="module")
+def model(rig):
+    _, data = rig
+    return EnsembleClassifier(kinds=("svm",), features=feature_set("envelope"), grids={"svm": {}}).fit(
+        data.X, data.y, data.groups)
+
+
+def _fresh(label: str, seed: int):
+    cases = [c for c in rig_design(8, seed=seed, bearings=("6205",), duration_s=2.0, rpm_range=(1500.0, 3000.0),
+                                   fault_to_background_db=(15.0, 20.0)) if c.label == label]
+    return cases[0].simulate()
+
+
+@pytest.mark.parametrize("label", ["healthy", "outer_race", "inner_race", "ball"])
+def test_fused_verdict_on_unseen_rig_records(model, label):
+    # 15–20 dB fault-to-background: clear faults, so every part should agree and the fusion with it.
+    rec = _fresh(label, seed=99)
+    d = fused_diagnosis(rec.x, rec.fs, rec.geometry, rec.shaft_hz, parts=("envelope", "classifier"),
+                        classifier=ClassifierAssessor(model, {"sha256": "abc123def4567"}))
+    assert d.fault == label
+    assert 0.5 < d.confidence <= 1.0
+    assert d.model_versions["classifier"].startswith("abc123def456/features-")
+    notes = d.provenance["assessor_notes"]["classifier"]
+    assert notes["applicable"] and notes["predicted"] == label
+    parts = d.provenance["fusion"]["part_probabilities"]
+    assert set(parts) == {"envelope", "classifier"}
+    assert abs(sum(parts["classifier"].values()) - 1.0) < 1e-9
+
+
+def test_classifier_scores_are_log_odds_against_healthy(model):
+    rec = _fresh("inner_race", seed=99)
+    from monitor.diagnosis import analyse, DiagnosisConfig
+
+    ctx = analyse(rec.x, rec.fs, rec.geometry, rec.shaft_hz, DiagnosisConfig())
+    a = ClassifierAssessor(model, {})(ctx)
+    p = a.notes["probabilities"]
+    assert a.scores["inner_race"] == pytest.approx(np.log(p["inner_race"] / p["healthy"]), abs=1e-3)
+    assert "cage" not in a.scores  # no cage class in the training data: no opinion
+
+
+class FixedOpinion:
+    """An assessor with a fixed, confident opinion (stands for a part outside what it knows)."""
+
+    name = "classifier"
+    version = "test"
+    weight = 1.0
+
+    def __init__(self, scores):
+        self.scores = scores
+
+    def __call__(self, ctx):
+        from monitor.diagnosis import Assessment
+
+        return Assessment(assessor=self.name, version=self.version, scores=self.scores)
+
+
+def test_strong_disagreement_gives_unknown():
+    rec = _fresh("inner_race", seed=99)
+    # The envelope is sure of inner race (≥ 30 dB lines); a part ~99 % sure of outer race contradicts it.
+    liar = FixedOpinion({"outer_race": 5.0, "inner_race": -2.0, "ball": -2.0})
+    d = fused_diagnosis(rec.x, rec.fs, rec.geometry, rec.shaft_hz, parts=("envelope", "classifier"), classifier=liar)
+    assert d.fault == "unknown"
+    assert "parts disagree" in d.reason and "envelope says inner_race" in d.reason
+    assert "classifier says outer_race" in d.reason
+    # A mild contrary opinion (p ≈ 0.6 < 0.9) is outweighed, not a contradiction.
+    mild = FixedOpinion({"outer_race": 1.0, "inner_race": 0.0, "ball": -1.0})
+    d = fused_diagnosis(rec.x, rec.fs, rec.geometry, rec.shaft_hz, parts=("envelope", "classifier"), classifier=mild)
+    assert d.fault == "inner_race"
+
+
+def test_out_of_range_classifier_abstains(model):
+    ca = ClassifierAssessor(model, {})
+    # Rows at the training median are in range; rows 100 robust s.d. away in every feature are not.
+    oor, frac_in = ca.out_of_range(_rows(model))
+    assert not oor and frac_in == 0.0
+    far = _rows(model)
+    far[:, model.members_[0].columns_] += 100.0 * model.members_[0].train_scale_
+    oor, frac_out = ca.out_of_range(far)
+    assert oor and frac_out == 1.0
+    # And in a diagnosis: an out-of-range classifier abstains, the envelope decides if it is decisive.
+    rec = _fresh("outer_race", seed=99)
+
+    class Far(ClassifierAssessor):
+        def out_of_range(self, X):
+            return True, 1.0
+
+    d = fused_diagnosis(rec.x, rec.fs, rec.geometry, rec.shaft_hz, parts=("envelope", "classifier"),
+                        classifier=Far(model, {}))
+    notes = d.provenance["assessor_notes"]["classifier"]
+    assert notes["applicable"] is False and notes["out_of_range"] is True
+    assert "classifier" not in d.provenance["fusion"]["part_probabilities"]
+    assert d.fault == "outer_race" and d.confidence >= 0.9
+
+
+def _rows(model) -> np.ndarray:
+    """Feature rows (full vector width) at the training median of the used columns."""
+    m = model.members_[0]
+    X = np.zeros((3, m.n_features_in_))
+    X[:, m.columns_] = m.train_median_
+    return X
+
+
+def test_parts_are_checked(model):
+    rec = _fresh("healthy", seed=99)
+    with pytest.raises(InputError, match="unknown fusion part"):
+        fused_diagnosis(rec.x, rec.fs, rec.geometry, rec.shaft_hz, parts=("envelope", "tea-leaves"))
+    d = fused_diagnosis(rec.x, rec.fs, rec.geometry, rec.shaft_hz, parts=("envelope",))
+    assert set(d.provenance["fusion"]["part_probabilities"]) == {"envelope"}

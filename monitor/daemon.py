@@ -189,7 +189,8 @@ class Daemon:
         self.counters = {"messages": 0, "malformed": 0, "unknown_keys": 0, "windows_analysed": 0,
                          "windows_dropped": 0, "analysis_errors": 0, "publish_errors": 0, "alerts": 0,
                          "transport_failures": 0, "transport_disconnects": 0, "ingest_errors": 0,
-                         "recording_errors": 0, "sensor_faults": 0}
+                         "recording_errors": 0, "sensor_faults": 0, "speed_fallbacks": 0}
+        self._speed_warned: set[str] = set()
         self.sensors = SensorHealth(self.site, {k: (b.machine, b.id) for k, b in self.by_key.items()}, config.alerting)
         self._links_lost = False
         self.last_diagnosis: dict[str, dict] = {}
@@ -514,7 +515,11 @@ class Daemon:
 
     # ------------------------------------------------------------------ analysis
     def shaft_hz(self, w: Window) -> float | None:
-        """The shaft speed for a window from the bearing's speed source (None if not known yet)."""
+        """The shaft speed for a window from the bearing's speed source (None if not known yet).
+
+        A tacho or tacholess estimate that fails falls back to the configured ``rpm``; the fallback is
+        counted (``speed_fallbacks``) and logged once per channel, never silent.
+        """
         s = w.bearing.speed
         if s.source == "fixed":
             return s.rpm / 60.0
@@ -525,8 +530,10 @@ class Daemon:
 
                 try:
                     return speed_from_tacho(latest[0], latest[1], pulses_per_rev=s.pulses_per_rev).mean_hz
-                except BearingMonitorError:
-                    pass
+                except BearingMonitorError as exc:
+                    self._speed_fallback(w.key, f"tacho {s.tacho_key}: {exc}")
+            else:
+                self._speed_fallback(w.key, f"no tacho blocks on {s.tacho_key} yet")
             return s.rpm / 60.0 if s.rpm else None
         from monitor.dsp.speed import estimate_speed
 
@@ -534,10 +541,19 @@ class Daemon:
         lo = (s.rpm_min or s.rpm * 0.8) / 60.0
         hi = (s.rpm_max or s.rpm * 1.2) / 60.0
         tol = min(0.9, max(nominal - lo, hi - nominal) / nominal)
+        # 0.25 s frames (4 Hz before interpolation), shorter for short windows: the tracker needs 2 frames
+        frame_s = min(0.25, w.samples.shape[0] / w.fs / 2.0)
         try:
-            return estimate_speed(w.samples, w.fs, nominal_hz=nominal, tolerance=tol).mean_hz
-        except BearingMonitorError:
+            return estimate_speed(w.samples, w.fs, nominal_hz=nominal, tolerance=tol, frame_s=frame_s).mean_hz
+        except BearingMonitorError as exc:
+            self._speed_fallback(w.key, f"tacholess estimate: {exc}")
             return nominal
+
+    def _speed_fallback(self, key: str, why: str) -> None:
+        self.counters["speed_fallbacks"] += 1
+        if key not in self._speed_warned:
+            self._speed_warned.add(key)
+            log.warning("%s: using the configured speed: %s", key, why)
 
     def _analysis_loop(self) -> None:
         while True:

@@ -247,3 +247,54 @@ def test_results_are_released_in_window_order_with_several_workers(tmp_path):
         starts = [m["window_start_ns"] for k, m in events if k == "diagnosis" and m["key"] == key]
         assert starts == sorted(starts) and len(starts) == 19
     assert [(m["bearing"], m["state"]) for k, m in events if k == "alert"] == [("spalled", "alarm"), ("spalled", "ok")]
+
+
+def _speed_run(tmp_path, channel, speed, sender):
+    seen = []
+
+    def record_speed(samples, fs, geometry, shaft_hz, *, provenance=None):
+        seen.append(shaft_hz)
+        return rms_analyse(samples, fs, geometry, shaft_hz, provenance=provenance)
+
+    cfg = config(tmp_path, channel)
+    data = cfg.model_dump(mode="json")
+    data["bearings"] = [{**data["bearings"][0], "speed": speed}]
+    cfg = load_config(data=data, environ={})
+    d = Daemon(cfg, analyse=record_speed).start()
+    try:
+        assert d.wait_ready()
+        with make_transport("virtual", channel=channel) as tx:
+            sender(tx)
+            assert wait_for(lambda: len(seen) >= 5, 10)
+    finally:
+        d.stop()
+    return seen
+
+
+def test_speed_from_a_tacho_channel(tmp_path):
+    tacho_key = "plant/site1/pump3/spalled/accel/tacho"
+
+    def send(tx):
+        for seq in range(12):
+            n = np.arange(BLOCK) + seq * BLOCK
+            pulses = (np.mod(n / FS * 29.0, 1.0) < 0.1).astype(float) * 5.0  # 29 rev/s, one pulse per rev
+            tx.send(tacho_key, wire.encode_array(pulses, FS, T0 + round(seq * BLOCK * 1e9 / FS), seq))
+            tx.send(SPALLED, block(seq, 5.0))
+
+    seen = _speed_run(tmp_path, "daemon-tacho", {"source": "tacho", "tacho_key": tacho_key, "rpm": 1800}, send)
+    # pulses every 1/29 s quantised to 0.1 ms (fs 10 kHz): the mean speed is 29 Hz to ~0.3 %
+    assert seen[-1] == pytest.approx(29.0, rel=3e-3)
+
+
+def test_speed_estimated_from_the_vibration(tmp_path):
+    def send(tx):
+        for seq in range(12):
+            t = (np.arange(BLOCK) + seq * BLOCK) / FS
+            x = sum(np.sin(2 * np.pi * k * 31.0 * t) / k for k in range(1, 6)) * 3.0  # shaft comb at 31 Hz
+            tx.send(SPALLED, wire.encode_array(x, FS, T0 + round(seq * BLOCK * 1e9 / FS), seq))
+
+    seen = _speed_run(tmp_path, "daemon-estimated",
+                      {"source": "estimated", "rpm": 1800, "rpm_min": 1500, "rpm_max": 2100}, send)
+    # nominal 30 Hz, true 31 Hz: the tacholess estimate must find 31 within its frequency resolution
+    # (0.2 s windows with 0.05 s frames, interpolated: well under 1 Hz)
+    assert seen[-1] == pytest.approx(31.0, abs=0.5)

@@ -201,13 +201,24 @@ def run_scenario(tmp: Path, ingest: str) -> dict:
 
 
 @pytest.fixture(scope="module")
-def zenoh_run(tmp_path_factory):
-    return run_scenario(tmp_path_factory.mktemp("e2e-zenoh"), "zenoh")
+def runs(tmp_path_factory):
+    """The zenoh and the CAN scenario side by side (separate ports and processes): half the wall time."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    with ThreadPoolExecutor(2) as pool:
+        z = pool.submit(run_scenario, tmp_path_factory.mktemp("e2e-zenoh"), "zenoh")
+        c = pool.submit(run_scenario, tmp_path_factory.mktemp("e2e-can"), "can")
+        return {"zenoh": z.result(), "can": c.result()}
 
 
 @pytest.fixture(scope="module")
-def can_run(tmp_path_factory):
-    return run_scenario(tmp_path_factory.mktemp("e2e-can"), "can")
+def zenoh_run(runs):
+    return runs["zenoh"]
+
+
+@pytest.fixture(scope="module")
+def can_run(runs):
+    return runs["can"]
 
 
 def _alarms(run, bearing):

@@ -412,8 +412,10 @@ def convergence_plot(rows: list[dict], path: Path) -> Path:
 
 
 def trend_panels(panels: Sequence[tuple[str, dict[str, tuple[np.ndarray, np.ndarray]], str]], *,
-                 width_in: float = 9.0, panel_height_in: float = 2.0):
-    """Stacked trend panels sharing the time axis: each ``(title, {name: (times_s, values)}, ylabel)``.
+                 xlabel: str = "time since the first window, s", width_in: float = 9.0,
+                 panel_height_in: float = 2.0):
+    """Stacked trend panels sharing the time axis: each ``(title, {name: (times, values)}, ylabel)``,
+    times in the unit that ``xlabel`` names.
 
     For `bearing-monitor trend`: quantities of different units (overall RMS, family evidence in dB,
     probabilities) each get their own panel; every series keeps its own times (a quantity may be missing
@@ -429,6 +431,6 @@ def trend_panels(panels: Sequence[tuple[str, dict[str, tuple[np.ndarray, np.ndar
         ax.set_ylabel(ylabel)
         if series:
             ax.legend(loc="upper left", ncol=4)
-    axes[-1, 0].set_xlabel("time since the first window, s")
+    axes[-1, 0].set_xlabel(xlabel)
     fig.tight_layout()
     return fig, axes

@@ -185,6 +185,9 @@ def plot(store, summary: dict[str, Any], path: str) -> None:
     from monitor import plots
 
     panels = []
+    span_s = max(((s["end_ns"] or 0) - (s["start_ns"] or 0)) / 1e9 for s in summary.values())
+    unit, per = next((u, d) for u, d in (("days", 86400.0), ("h", 3600.0), ("min", 60.0), ("s", 1.0))
+                     if span_s >= 2 * d or d == 1.0)
     for tid in store.bearings():
         t0 = summary[tid]["start_ns"] or 0
         for title, ylabel, names in _PANELS:
@@ -192,14 +195,14 @@ def plot(store, summary: dict[str, Any], path: str) -> None:
             for q in names:
                 t, v = store.series(tid, q)
                 if v.size:
-                    series[q] = ((t - t0) / 1e9, v)
+                    series[q] = ((t - t0) / 1e9 / per, v)
             if series:
                 panels.append((f"{tid}: {title}", series, ylabel))
     if not panels:
         from simulator import InputError
 
         raise InputError("nothing to plot: no diagnoses in the recording")
-    fig, _ = plots.trend_panels(panels)
+    fig, _ = plots.trend_panels(panels, xlabel=f"time since the first window, {unit}")
     plots.to_png(fig, path)
 
 

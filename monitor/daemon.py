@@ -37,7 +37,7 @@ from monitor.alerts import Alert, AlertEngine, iso_time, verdict_from_diagnosis
 from monitor.config import BearingSection, GatewayConfig
 from monitor.sensorhealth import SensorHealth
 from monitor.transports import Transport, TransportError, make_transport
-from simulator.errors import BearingMonitorError
+from simulator.errors import BearingMonitorError, InputError
 
 log = logging.getLogger("bearing_monitor.daemon")
 
@@ -215,11 +215,14 @@ class Daemon:
             from monitor.recording import Recorder
 
             r = cfg.recording
-            self.recorder = Recorder(
-                r.directory, metadata=cfg.recording_metadata(), prefix=r.prefix,
-                segment_max_bytes=int(r.segment_max_mb * 1e6), segment_max_age_s=r.segment_max_age_s,
-                retention_max_bytes=int(r.retention_max_mb * 1e6) if r.retention_max_mb else None,
-                flush_interval_s=r.flush_interval_s, compression=r.compression)
+            try:
+                self.recorder = Recorder(
+                    r.directory, metadata=cfg.recording_metadata(), prefix=r.prefix,
+                    segment_max_bytes=int(r.segment_max_mb * 1e6), segment_max_age_s=r.segment_max_age_s,
+                    retention_max_bytes=int(r.retention_max_mb * 1e6) if r.retention_max_mb else None,
+                    flush_interval_s=r.flush_interval_s, compression=r.compression)
+            except OSError as exc:  # fail fast at start-up, in one line: the operator must fix the path
+                raise InputError(f"recording.directory {r.directory!r}: {exc.strerror or exc}") from None
             for path in self.recorder.stats.salvaged:
                 log.warning("salvaged an interrupted recording: %s", path)
         if cfg.limits.analysis_processes:
@@ -339,11 +342,12 @@ class Daemon:
             try:
                 self._pump()
                 return
-            except TransportError as exc:
+            except Exception as exc:  # TransportError, or anything a backend lets through: never kills ingest
                 if self._stop.is_set():
                     return
                 self.counters["transport_failures"] += 1
-                log.error("transport %s failed: %s (reconnecting)", self.config.transport.kind, exc)
+                log.error("transport %s failed: %s (reconnecting)", self.config.transport.kind, exc,
+                          exc_info=not isinstance(exc, BearingMonitorError))
                 self.state, self.last_error = "degraded", str(exc)
                 self._close_transports()
                 for b in self._buffers.values():

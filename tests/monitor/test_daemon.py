@@ -298,3 +298,12 @@ def test_speed_estimated_from_the_vibration(tmp_path):
     # nominal 30 Hz, true 31 Hz: the tacholess estimate must find 31 within its frequency resolution
     # (0.2 s windows with 0.05 s frames, interpolated: well under 1 Hz)
     assert seen[-1] == pytest.approx(31.0, abs=0.5)
+
+
+def test_unusable_recording_directory_fails_at_start_up(tmp_path):
+    from simulator.errors import InputError
+
+    (tmp_path / "file").write_text("not a directory")
+    cfg = config(tmp_path, "daemon-baddir", recording={"directory": str(tmp_path / "file" / "rec")})
+    with pytest.raises(InputError, match="recording.directory"):
+        Daemon(cfg, analyse=rms_analyse).start()

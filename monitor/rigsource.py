@@ -60,6 +60,15 @@ class RigStream(BaseModel):
             raise ValueError(f"the rig has axes x and y only, got {v}")
         return v
 
+    @field_validator("defects")
+    @classmethod
+    def _defects(cls, v: str | None) -> str | None:
+        if v is not None:
+            from simulator import parse_defects
+
+            parse_defects(v)  # an InputError (a ValueError): pydantic names the field
+        return v
+
     @model_validator(mode="after")
     def _what(self) -> "RigStream":
         if self.trial is not None:

@@ -16,6 +16,8 @@ def test_rig_config_is_validated():
         load_rig_config(data={"bearings": [{"id": "a", "trial": 6, "axes": ["z"]}]})
     with pytest.raises(InputError, match="bearings.0.id"):
         load_rig_config(data={"bearings": [{"id": "A B", "trial": 6}]})
+    with pytest.raises(InputError, match="bearings.0.defects: unknown defect"):
+        load_rig_config(data={"bearings": [{"id": "a", "defects": "outre", "rpm": 100}]})
     with pytest.raises(InputError, match="colour"):
         load_rig_config(data={"bearings": [{"id": "a", "trial": 6, "colour": "red"}]})
 

@@ -68,7 +68,7 @@ class RecorderStats:
     salvaged: list[str] = field(default_factory=list)
     state: str = "recording"      # "degraded" while writes fail (disk full, I/O error): messages are dropped
     write_errors: int = 0
-    dropped_messages: int = 0     # messages not recorded while degraded
+    dropped_messages: int = 0     # messages lost to write failures (unflushed when it failed, or refused after)
     last_error: str = ""
 
     def as_dict(self) -> dict[str, Any]:
@@ -142,6 +142,7 @@ class Recorder:
         self.retry_s = retry_s
         self._retry_at = 0.0
         self._broken: list[Path] = []
+        self._unflushed = 0  # messages of the segment not yet flushed to the file: lost if a write fails
         self.stats = RecorderStats()
         self._lock = threading.RLock()
         self._index = 0
@@ -174,6 +175,7 @@ class Recorder:
             path.unlink(missing_ok=True)
             raise
         self._segment = seg
+        self._unflushed = 0
         self.stats.segments += 1
 
     def _finish_segment(self) -> Path | None:
@@ -230,18 +232,20 @@ class Recorder:
 
     # -- writing
     def _write(self, topic: str, kind: str, schema_name: str, schema_json: dict | None, data: bytes,
-               log_time_ns: int) -> None:
+               log_time_ns: int) -> bool:
+        """Add one message; False if it was dropped (recording degraded)."""
         now = time.time_ns()
         with self._lock:
             if self._closed:
                 raise RecordingError("recorder is closed")
             if self._segment is None and not self._try_resume():
                 self.stats.dropped_messages += 1
-                return
+                return False
             try:
                 cid = self._channel(topic, kind, schema_name, schema_json)
                 self._segment.writer.add_message(cid, log_time=int(log_time_ns), data=data, publish_time=now)
                 self._segment.messages += 1
+                self._unflushed += 1
                 self.stats.messages += 1
                 self.stats.bytes_in += len(data)
                 self._dirty = True
@@ -250,12 +254,16 @@ class Recorder:
                 self._rotate_if_due()
             except OSError as exc:
                 self._degrade(exc)
+                return False
+            return True
 
     # -- write failures: degrade, keep the caller running, resume when the disk takes writes again
     def _degrade(self, exc: OSError) -> None:
         """A write failed (ENOSPC, EIO...): abandon the segment (a ``.part``, salvaged on resume), drop and
         count messages until a new segment can be opened. Logged on the transition only."""
         self.stats.write_errors += 1
+        self.stats.dropped_messages += self._unflushed
+        self._unflushed = 0
         self.stats.last_error = f"{errno.errorcode.get(exc.errno, 'OSError')}: {exc.strerror or exc}"
         seg, self._segment = self._segment, None
         if seg is not None:
@@ -295,9 +303,9 @@ class Recorder:
     def write_raw(self, key: str, payload: bytes, log_time_ns: int | None = None) -> None:
         """Record a raw-block payload as received (validated; ``log_time`` = its t0 unless given)."""
         header = wire.decode_header(payload)
-        self._write(key, KIND_RAW, RAW_SCHEMA_NAME, None, bytes(payload),
-                    header.t0_ns if log_time_ns is None else log_time_ns)
-        self.stats.raw_blocks += 1
+        if self._write(key, KIND_RAW, RAW_SCHEMA_NAME, None, bytes(payload),
+                       header.t0_ns if log_time_ns is None else log_time_ns):
+            self.stats.raw_blocks += 1
 
     def write_json(self, key: str, obj: Any, log_time_ns: int | None = None, schema_name: str | None = None) -> None:
         """Record a pydantic model (its JSON schema registered) or a JSON-able dict on channel ``key``."""
@@ -317,6 +325,7 @@ class Recorder:
         if self._segment is not None and self._dirty:
             self._segment.writer.flush()
             self.stats.flushes += 1
+        self._unflushed = 0
         self._dirty = False
         self._last_flush = time.monotonic()
 
@@ -334,6 +343,9 @@ class Recorder:
             with self._lock:
                 if self._closed:
                     return
+                if self._segment is None:  # degraded: retry on time, not only when a message comes
+                    self._try_resume()
+                    continue
                 try:
                     if self._dirty and time.monotonic() - self._last_flush >= self.flush_interval_s * 0.75:
                         self._flush_locked()
@@ -418,7 +430,8 @@ def _salvage_copy(src: Path, tmp: Path, schema_ids: dict[int, int], channel_ids:
         writer = Writer(g)
         writer.start(profile=PROFILE, library="bearing-monitor salvage")
         # 1 GiB: larger than any chunk we write (1 MiB) or metadata, so only a corrupt length hits it.
-        reader = StreamReader(f, record_size_limit=1 << 30)
+        # CRCs checked: zstd stores incompressible (noisy) data raw, so a damaged chunk may still decompress.
+        reader = StreamReader(f, record_size_limit=1 << 30, validate_crcs=True)
         try:
             for rec in reader.records:
                 if isinstance(rec, Schema):
@@ -497,7 +510,7 @@ class RecordingReader:
         from mcap.stream_reader import StreamReader
 
         with open(file, "rb") as f:
-            reader = StreamReader(f, record_size_limit=1 << 30)
+            reader = StreamReader(f, record_size_limit=1 << 30, validate_crcs=True)
             try:
                 yield from reader.records
             except Exception as exc:  # a cut file: everything up to the cut has been yielded

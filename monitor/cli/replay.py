@@ -18,6 +18,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--json", action="store_true", help="JSON lines: diagnoses and alerts")
     p.add_argument("--quiet", action="store_true", help="alerts only")
     p.add_argument("--publish", action="store_true", help="republish raw streams, diagnoses and alerts on zenoh")
+    p.add_argument("--workers", type=int, default=0,
+                   help="analysis worker processes (0: in this process; 2 uses both cores of a gateway)")
     add_zenoh_flags(p, default_connect=False)
     p.set_defaults(func=run)
 
@@ -64,6 +66,10 @@ def run(args: argparse.Namespace) -> int:
         data["transport"]["publish"] = zenoh_options(args, default_connect=False)
         if not (args.connect or args.listen):
             raise InputError("--publish needs --connect ENDPOINT or --listen ENDPOINT")
+    if not 0 <= args.workers <= 64:
+        raise InputError(f"--workers must be in [0, 64], got {args.workers}")
+    if args.workers:
+        data["limits"] = {"analysis_processes": args.workers}
     cfg = load_config(data=data, environ={})
 
     def on_event(kind: str, msg: dict) -> None:
@@ -76,10 +82,12 @@ def run(args: argparse.Namespace) -> int:
 
     daemon = Daemon(cfg, on_event=on_event, on_raw=on_raw if args.publish else None, backpressure=True)
     daemon.start()
+    damaged = ""
     try:
         while not daemon.finished.wait(0.2):
             if daemon.state == "degraded":
                 raise InputError(f"cannot replay {args.path}: {daemon.last_error}")
+        damaged = getattr(daemon.transport, "error", "")
         daemon.drain()
     except KeyboardInterrupt:
         pass
@@ -88,4 +96,6 @@ def run(args: argparse.Namespace) -> int:
     c = daemon.counters
     print(f"replayed {sum(ch.blocks for ch in daemon.channels.values())} blocks, {c['windows_analysed']} windows, "
           f"{c['alerts']} alerts", file=sys.stderr)
+    if damaged:  # everything before the damage was replayed (and printed); say where it stopped
+        raise InputError(f"replay stopped early, the recording is damaged: {damaged}")
     return 0

@@ -3,7 +3,8 @@
 ``speed="max"`` replays as fast as the consumer reads; a number paces messages by their ``log_time``
 (1.0 = real time). Raw blocks are the recorded wire bytes, so the analysis downstream runs the same code
 path as live. Replay is receive-only: `send` raises `TransportOperationError`. When the recording ends,
-`recv` returns None, `finished` becomes True and iteration stops.
+`recv` returns None, `finished` becomes True and iteration stops; a recording damaged midway ends the
+replay there too, with the reason in `error`.
 """
 from __future__ import annotations
 
@@ -13,6 +14,7 @@ from typing import Iterator, Literal
 from pydantic import Field, field_validator
 
 from monitor.transports.base import Message, Transport, TransportOperationError, TransportOptions
+from simulator.errors import InputError
 
 
 class McapReplayOptions(TransportOptions):
@@ -44,6 +46,7 @@ class McapReplayTransport(Transport):
         self._t_first: int | None = None
         self._wall0 = 0.0
         self.finished = False
+        self.error = ""  # why the replay ended early (a damaged recording), "" if it reached the end
 
     def _subscribe(self, key_expr: str) -> None:
         if self._iter is not None:
@@ -66,7 +69,11 @@ class McapReplayTransport(Transport):
         if self._iter is None:
             self._iter = self._messages()
         if self._pending is None:
-            self._pending = next(self._iter, None)
+            try:
+                self._pending = next(self._iter, None)
+            except InputError as exc:  # damaged past this point: what came before was replayed
+                self.error = str(exc)
+                self._pending = None
             if self._pending is None:
                 self.finished = True
                 return None

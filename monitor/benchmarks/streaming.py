@@ -12,7 +12,7 @@
   the time from the window's end (the wall clock of its last sample) to the arrival of its diagnosis in a
   third process (the alert of a window takes the same path one state-machine step later).
 - ``replay_realtime_factor``: `bearing-monitor replay` code path (MCAP reader → daemon → full diagnosis,
-  1 s windows, 50 % overlap) on 20 s of one 25.6 kHz rig channel: signal seconds per wall second.
+  1 s windows, 50 % overlap) on 60 s of one 25.6 kHz rig channel: signal seconds per wall second.
 """
 from __future__ import annotations
 
@@ -202,7 +202,7 @@ def _replay(progress) -> float:
     from simulator.defects import Defect
     from simulator.rig import Rig
 
-    seconds, fs = 20, 25_600.0
+    seconds, fs = 60, 25_600.0
     rig = Rig(defects=[Defect(kind="outer")], rpm=5000, fs=fs, sensor=True)
     with tempfile.TemporaryDirectory() as tmp:
         meta = load_config(data={"gateway": {"site": "bench"}, "transport": {"kind": "virtual"},

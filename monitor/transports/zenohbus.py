@@ -19,6 +19,7 @@ from __future__ import annotations
 import atexit
 import json
 import re
+import threading
 import time
 from typing import Callable, Literal
 
@@ -118,6 +119,7 @@ class ZenohTransport(Transport):
         self._zenoh = zenoh
         self._inbox = Inbox(self.options.queue_size, self.stats)
         self._publishers: dict[str, object] = {}
+        self._publishers_lock = threading.Lock()
         self._entities: list[object] = []
         self._congestion = (zenoh.CongestionControl.BLOCK if self.options.congestion == "block"
                             else zenoh.CongestionControl.DROP)
@@ -134,9 +136,12 @@ class ZenohTransport(Transport):
     def _publisher(self, key: str):
         pub = self._publishers.get(key)
         if pub is None:
-            pub = self.session.declare_publisher(key, congestion_control=self._congestion,
-                                                 express=self.options.express)
-            self._publishers[key] = pub
+            with self._publishers_lock:  # the daemon sends from several threads: one publisher per key
+                pub = self._publishers.get(key)
+                if pub is None:
+                    pub = self.session.declare_publisher(key, congestion_control=self._congestion,
+                                                         express=self.options.express)
+                    self._publishers[key] = pub
         return pub
 
     def _send(self, key: str, payload: bytes, timeout: float | None) -> None:

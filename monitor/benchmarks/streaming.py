@@ -8,6 +8,9 @@
   unpaced rate of `Daemon.handle` in its single ingest thread combined with the zenoh receive rate above
   as if both ran serially on one interpreter (they share the GIL): ``1 / (1/handle + 1/zenoh) / 10``. Analysis is not part of it (its windows are queued and,
   under overload, dropped and counted: ingest never waits for analysis).
+- ``ingest_64ch_blocks_lost``: the target load run for real: 64 channels at 51.2 kHz for 4 s, paced in
+  real time by another process, into a daemon that records and runs the real analysis; blocks sent minus
+  blocks recorded (0 = none lost). ``ingest_64ch_windows_dropped``: analysis windows shed (counted) meanwhile.
 - ``alert_latency_p99_ms``: 16 channels published in real time by another process; for every window,
   the time from the window's end (the wall clock of its last sample) to the arrival of its diagnosis in a
   third process (the alert of a window takes the same path one state-machine step later).
@@ -161,6 +164,39 @@ def _ingest_rate(progress) -> float:
     return rate
 
 
+def _ingest_live(progress) -> dict[str, float]:
+    """64 channels at 51.2 kHz for 4 s, paced in real time by another process, into a recording daemon
+    running the real analysis: every block must arrive and be recorded (analysis windows may be dropped
+    under overload, and are counted)."""
+    from monitor.config import load_config
+    from monitor.daemon import Daemon
+
+    channels, seconds = 64, 4
+    ep = f"tcp/127.0.0.1:{_free_port()}"
+    with tempfile.TemporaryDirectory() as tmp:
+        cfg = load_config(data={
+            "gateway": {"site": "bench"}, "transport": {"kind": "zenoh", "zenoh": {"mode": "peer", "listen": [ep]}},
+            "bearings": [{"id": f"b{c % 4}", "machine": f"m{c // 4}", "geometry": "6205", "fs_hz": FS,
+                          "speed": {"source": "fixed", "rpm": 1800}} for c in range(channels)],
+            "recording": {"directory": tmp}}, environ={})
+        d = Daemon(cfg).start()
+        d.wait_ready()
+        pub = subprocess.Popen([sys.executable, "-c", _PUBLISHER, ep, str(seconds * 10), str(channels), "1", str(FS),
+                                str(BLOCK)])
+        pub.wait(120)
+        time.sleep(0.5)
+        s = d.status()
+        d.stop()
+        recorded = sum(1 for _ in __import__("monitor.recording", fromlist=["x"]).RecordingReader(tmp)
+                       .iter_messages(kinds=["raw"]))
+    sent = channels * seconds * 10
+    progress(f"live ingest: {channels} ch x 51.2 kHz for {seconds} s: {s['blocks_in']}/{sent} blocks in, "
+             f"{recorded} recorded, {s['blocks_dropped']} dropped, {s['sequence_gaps']} gaps; analysis "
+             f"{s['counters']['windows_analysed']} windows, {s['counters']['windows_dropped']} dropped")
+    return {"ingest_64ch_blocks_lost": float(sent - recorded),
+            "ingest_64ch_windows_dropped": float(s["counters"]["windows_dropped"])}
+
+
 def _latency(progress) -> float:
     import numpy as np
 
@@ -237,6 +273,7 @@ def run(progress) -> dict[str, float]:
     out["zenoh_msgs_per_s_10kb"] = zrate
     out["ingest_blocks_per_s_51k2"] = irate
     out["ingest_channels_51k2"] = 1.0 / (1.0 / zrate + 1.0 / irate) / 10.0
+    out.update(_ingest_live(progress))
     out["alert_latency_p99_ms"] = _latency(progress)
     out["replay_realtime_factor"] = _replay(progress)
     return out

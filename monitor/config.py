@@ -40,12 +40,13 @@ from __future__ import annotations
 
 import math
 import os
+import re
 import tomllib
 from pathlib import Path
 from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, ValidationInfo, field_validator, model_validator
-from pydantic_settings import BaseSettings, PydanticBaseSettingsSource, SettingsConfigDict
+from pydantic_settings import BaseSettings, PydanticBaseSettingsSource, SettingsConfigDict, SettingsError
 
 from monitor import keys
 from monitor.alerts import AlertPolicy
@@ -300,7 +301,9 @@ def format_errors(source: str, exc: ValidationError) -> str:
     """One line per problem: ``<source>: <dotted.key>: <message> (got <value>)``."""
     lines = []
     for err in exc.errors():
-        loc = ".".join(str(p) for p in err["loc"])
+        # A key that is not a plain name (spaces, newlines, empty) is shown quoted: the message stays one line.
+        loc = ".".join(str(p) if isinstance(p, int) or re.fullmatch(r"[\w.-]+", str(p)) else repr(p)
+                       for p in err["loc"])
         msg = err["msg"].removeprefix("Value error, ")
         got = err.get("input")
         shown = "" if err["type"] in ("missing",) or isinstance(got, (dict, list)) else f" (got {got!r})"
@@ -332,6 +335,10 @@ def load_config(path: str | os.PathLike | None = None, *, data: dict[str, Any] |
             raise ConfigError(f"{source}: no such file") from None
         except tomllib.TOMLDecodeError as exc:
             raise ConfigError(f"{source}: not valid TOML: {exc}") from None
+        except UnicodeDecodeError as exc:  # TOML is UTF-8 text
+            raise ConfigError(f"{source}: not UTF-8 text (byte {exc.start}): not a TOML file") from None
+        except OSError as exc:  # a directory, no permission...
+            raise ConfigError(f"{source}: cannot read: {exc.strerror or exc}") from None
     if data:
         raw = {**raw, **data}
     env = os.environ if environ is None else environ
@@ -352,6 +359,10 @@ def load_config(path: str | os.PathLike | None = None, *, data: dict[str, Any] |
         return GatewayConfig(**raw)
     except ValidationError as exc:
         raise ConfigError(format_errors(source, exc)) from None
+    except SettingsError as exc:  # an override that is not valid JSON for a list or table
+        field = re.search(r'field "([^"]+)"', str(exc))
+        name = f"{ENV_PREFIX}{field.group(1).upper()}" if field else f"{ENV_PREFIX}*"
+        raise ConfigError(f"environment {name}: not valid JSON for a list or table ({exc.__cause__ or exc})") from None
     finally:
         if saved is not None:
             for k in [k for k in os.environ if k.startswith(ENV_PREFIX)]:

@@ -35,7 +35,8 @@ class SystemdNotifier:
         if not self.address:
             return
         if self._sock is None:
-            self._sock = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM | socket.SOCK_CLOEXEC)
+            # Non-blocking: if systemd stops reading, a notification is lost, the daemon never stalls.
+            self._sock = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM | socket.SOCK_CLOEXEC | socket.SOCK_NONBLOCK)
         # A leading '@' names a socket in the abstract namespace (sd_notify(3)).
         addr = "\0" + self.address[1:] if self.address.startswith("@") else self.address
         try:

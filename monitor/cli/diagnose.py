@@ -16,25 +16,37 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--bearing", default=None, help="catalogue name, e.g. 6205 or 'SKF 6205-2RS JEM'")
     p.add_argument("--geometry", default=None, help="balls=9,ball_mm=7.94,pitch_mm=39.04,angle_deg=0")
     p.add_argument("--channel", default=None, help="channel name or 0-based index (default: the first)")
+    p.add_argument("--tacho", default=None, metavar="CHANNEL",
+                   help="tachometer channel of the same file (name or index): the speed profile; a varying "
+                        "speed is then analysed in the order domain (monitor.order_diagnosis)")
+    p.add_argument("--ppr", type=int, default=1, help="tacho pulses per revolution (default 1)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
     from monitor.cli.freqs import resolve_geometry, shaft_hz_from
-    from monitor.diagnosis import diagnose_signal
+    from monitor.order_diagnosis import diagnose_auto
     from monitor.readers import read_recording
     from simulator import InputError
 
-    geometry = resolve_geometry(args.bearing, args.geometry)
     rec = read_recording(args.path, args.channel, args.fs)
+    # A recording of `bearing-monitor run` names its bearing in its metadata: no flag needed.
+    named = rec.metadata.get("bearing") if not (args.bearing or args.geometry) else None
+    geometry = resolve_geometry(args.bearing, args.geometry) if named is None else (
+        resolve_geometry(None, named) if "=" in named else resolve_geometry(named, None))
+    tacho = read_recording(args.path, args.tacho, args.fs) if args.tacho is not None else None
     rpm, shaft_hz = args.rpm, args.shaft_hz
     if rpm is None and shaft_hz is None:
-        if rec.rpm is None:
+        if rec.rpm is None and tacho is None:
             raise InputError(f"{args.path}: the file does not give the shaft speed; give --rpm or --shaft-hz")
         rpm = rec.rpm
-    d = diagnose_signal(rec.samples, rec.fs, geometry, shaft_hz_from(rpm, shaft_hz),
-                        provenance={"source": rec.source, "channel": rec.channel})
+    # Constant speed: exactly diagnose_signal; a speed that varies (tacho, or a confident tacholess
+    # ridge) is analysed in the order domain (docs/variable_speed.md).
+    d = diagnose_auto(rec.samples, rec.fs, geometry,
+                      shaft_hz_from(rpm, shaft_hz) if (rpm, shaft_hz) != (None, None) else None,
+                      tacho=None if tacho is None else tacho.samples, tacho_fs=None if tacho is None else tacho.fs,
+                      pulses_per_rev=args.ppr, provenance={"source": rec.source, "channel": rec.channel})
     if d.fault == "unknown":
         # A flat or clipped sensor is a problem with the input, not a verdict on the bearing.
         raise InputError(f"{args.path} [{rec.channel}]: {d.reason}")

@@ -93,7 +93,16 @@ def read_recording(path: str | Path, channel: str | int | None = None, fs: float
         known = ", ".join(sorted(READERS))
         raise InputError(f"{p}: unknown format {p.suffix or '(no extension)'!r}; readable: {known}")
     ch = _channel_arg(channel)
-    rec = reader(p, ch, fs)
+    try:
+        rec = reader(p, ch, fs)
+    except InputError:
+        raise
+    except (Exception, MemoryError) as exc:
+        # The parsers underneath (scipy.io, h5py, numpy, zipfile, mcap) raise whatever a damaged file makes
+        # them hit (IndexError, BadZipFile, struct.error, a MemoryError for an absurd size...): it is the
+        # file's fault, so it is an InputError naming the file, never a traceback.
+        msg = " ".join(str(exc).split())
+        raise InputError(f"{p}: not a readable {p.suffix} file ({type(exc).__name__}: {msg})"[:500]) from None
     x = np.asarray(rec.samples, dtype=np.float64).ravel()
     if x.size == 0:
         raise InputError(f"{p}: channel {rec.channel!r} holds no samples")

@@ -430,10 +430,12 @@ def diagnose_auto(x: np.ndarray, fs: float, geometry: BearingGeometry, shaft_hz:
     try:
         speed = shaft_speed(x, fs, geometry, tacho=tacho, tacho_fs=tacho_fs, pulses_per_rev=pulses_per_rev,
                             profile=profile, nominal_hz=shaft_hz, tolerance=search, reference=reference)
-    except InputError as exc:
+    except (InputError, ValueError) as exc:
         if tacho is not None or profile is not None:
             raise
-        check["tacholess_error"] = str(exc)  # e.g. a record too short for the STFT frames
+        # Tacholess is only a check here: a record too short for its STFT frames (or any numerical
+        # refusal of the tracker) leaves the constant path, as without this function.
+        check["tacholess_error"] = str(exc)
     path = "constant"
     if speed is not None:
         var = speed_variation(speed.profile)

@@ -172,3 +172,29 @@ def test_speed_varies_and_its_inputs():
         speed_varies(flat, 0.0)
     with pytest.raises(InputError):
         diagnose_auto(np.zeros(100), 1000.0, GEOMETRY)  # no speed source at all
+
+
+def test_cli_diagnose_uses_the_tacho_channel(runups, tmp_path, capsys):
+    import json
+
+    from monitor.cli import main
+
+    x, fs, tacho, _ = runups["inner"]
+    path = tmp_path / "runup.npz"
+    np.savez(path, accel=x, tacho=tacho, fs=np.float64(fs))  # no rpm in the file: the tacho gives it
+    assert main(["diagnose", str(path), "--bearing", "kankar2011", "--channel", "accel", "--tacho", "tacho",
+                 "--json"]) == 0
+    d = json.loads(capsys.readouterr().out)
+    assert d["fault"] == "inner_race"
+    assert d["provenance"]["speed_check"]["path"] == "order"
+    assert d["provenance"]["order_domain"]["speed"]["source"] == "tacho"
+    assert d["shaft_hz"] == pytest.approx(50.0, rel=2e-3)
+    # Text output says which path was used.
+    assert main(["diagnose", str(path), "--bearing", "kankar2011", "--channel", "accel", "--tacho", "tacho"]) == 0
+    assert "order domain (envelope)" in capsys.readouterr().out
+    # Bad input is one line and exit 2.
+    assert main(["diagnose", str(path), "--bearing", "kankar2011", "--channel", "accel", "--tacho", "tacho",
+                 "--ppr", "0"]) == 2
+    assert "pulses per revolution" in capsys.readouterr().err
+    assert main(["diagnose", str(path), "--bearing", "kankar2011", "--channel", "accel"]) == 2
+    assert "shaft speed" in capsys.readouterr().err

@@ -198,3 +198,35 @@ def test_cli_diagnose_uses_the_tacho_channel(runups, tmp_path, capsys):
     assert "pulses per revolution" in capsys.readouterr().err
     assert main(["diagnose", str(path), "--bearing", "kankar2011", "--channel", "accel"]) == 2
     assert "shaft speed" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("fault", ["outer_race", "inner_race", "ball"])
+def test_physical_impulse_train_on_a_6205_runup(fault):
+    # Independent of the rig: a CWRU-like 6205 at 12 kHz running up 20 → 35 Hz in 4 s; impacts at shaft
+    # angles k/order revolutions (1 % random slip of the spacing) ring a 3.5 kHz mode, the inner race's
+    # amplitude modulated at the shaft rate and the ball's at FTF (load-zone passage, Randall & Antoni
+    # 2011 §2.2), in white noise of half the ring's amplitude.
+    g = lookup_bearing("6205")
+    f1 = defect_frequencies(g, 1.0)
+    order = {"outer_race": f1.bpfo, "inner_race": f1.bpfi, "ball": f1.two_bsf}[fault]
+    fs, dur = 12000.0, 4.0
+    t = np.arange(int(fs * dur)) / fs
+    prof = ramp(1200.0, 2100.0, dur)
+    theta = prof.angle(t)
+    rev = theta / (2 * np.pi)
+    rng = np.random.default_rng(3)
+    x = 0.5 * rng.standard_normal(t.size)
+    k = np.arange(int(rev[-1] * order))
+    imp_rev = (k + 0.01 * rng.standard_normal(k.size)) / order
+    ring_t = np.arange(150) / fs
+    ring = np.exp(-600.0 * ring_t) * np.sin(2 * np.pi * 3500.0 * ring_t)
+    for r_k, i in zip(imp_rev, (np.interp(imp_rev, rev, t) * fs).astype(int)):
+        amp = {"outer_race": 1.0, "inner_race": 1 + 0.8 * np.cos(2 * np.pi * r_k),
+               "ball": 1 + 0.8 * np.cos(2 * np.pi * r_k * f1.ftf)}[fault]
+        if i + ring.size < t.size:
+            x[i:i + ring.size] += amp * ring
+    speed = shaft_speed(x, fs, g, tacho=tacho_signal(theta))
+    assert diagnose_signal(x, fs, g, speed.mean_hz).fault == "healthy"  # lines smeared over ±27 %
+    d = diagnose_orders(x, fs, g, speed)
+    assert d.fault == fault and d.confidence > 0.9
+    assert diagnose_orders(x, fs, g, speed, method="angle").fault == fault  # a 1.75:1 run-up: both paths work

@@ -214,6 +214,15 @@ class LoggingSection(_Model):
     level: Literal["DEBUG", "INFO", "WARNING", "ERROR"] = "INFO"
 
 
+class LivePageSection(_Model):
+    """The read-only live page (monitor.livepage): off unless enabled, bound to localhost by default."""
+
+    enabled: bool = False
+    host: str = Field("127.0.0.1", description="bind address; 0.0.0.0 exposes the page to the plant network")
+    port: int = Field(8080, ge=0, le=65535, description="TCP port (0: any free port, logged at start)")
+    refresh_s: float = Field(2.0, ge=0.2, le=3600, description="how often the page asks for a new snapshot")
+
+
 class GatewayConfig(BaseSettings):
     """The whole configuration of one gateway daemon."""
 
@@ -228,6 +237,7 @@ class GatewayConfig(BaseSettings):
     alerting: AlertPolicy = Field(default_factory=AlertPolicy)
     limits: LimitsSection = Field(default_factory=LimitsSection)
     logging: LoggingSection = Field(default_factory=LoggingSection)
+    live: LivePageSection = Field(default_factory=LivePageSection)
 
     @classmethod
     def settings_customise_sources(cls, settings_cls, init_settings: PydanticBaseSettingsSource,

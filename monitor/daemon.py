@@ -22,6 +22,8 @@ are diagnosed, published and recorded too).
 """
 from __future__ import annotations
 
+import collections
+
 import json
 import logging
 import queue
@@ -194,6 +196,10 @@ class Daemon:
         self.sensors = SensorHealth(self.site, {k: (b.machine, b.id) for k, b in self.by_key.items()}, config.alerting)
         self._links_lost = False
         self.last_diagnosis: dict[str, dict] = {}
+        # For the live page: the last analysed window of each bearing's primary axis, and recent alerts.
+        self.last_windows: dict[str, tuple[Window, float]] = {}
+        self.recent_alerts: collections.deque[dict] = collections.deque(maxlen=50)
+        self.live_page = None
         self.last_error: str = ""
         self.transport: Transport | None = None
         self.publisher: Transport | None = None
@@ -242,6 +248,16 @@ class Daemon:
             self._threads.append(threading.Thread(target=self._analysis_loop, name=f"analysis-{i}", daemon=True))
         for t in self._threads:
             t.start()
+        if cfg.live.enabled:
+            from monitor.livepage import LivePage
+            from monitor.livestate import LiveState
+
+            try:
+                self.live_page = LivePage(LiveState(self).snapshot, cfg.live.host, cfg.live.port, cfg.live.refresh_s).start()
+            except OSError as exc:  # fail fast: a port in use is a configuration error
+                self.stop()
+                raise InputError(f"live.port {cfg.live.port}: {exc.strerror or exc}") from None
+            log.info("live page on %s", self.live_page.url)
         return self
 
     def wait_ready(self, timeout: float = 10.0) -> bool:
@@ -274,6 +290,8 @@ class Daemon:
         for t in self._threads:
             t.join(max(0.0, deadline - time.monotonic()))
         self.state = "stopped"
+        if self.live_page is not None:
+            self.live_page.stop()
         if self._pool is not None:
             self._pool.shutdown(wait=False, cancel_futures=True)
         if self.recorder is not None:
@@ -624,6 +642,7 @@ class Daemon:
         self._sensor_alert(self.sensors.window(w.key, str(d.fault), str(getattr(d, "reason", "") or ""), w.t_end_ns))
         if w.key not in self.primary:
             return
+        self.last_windows[bearing_path] = (w, body.get("shaft_hz_given") or body.get("shaft_hz"))
         alert = self.engine.update(bearing_path, verdict_from_diagnosis(d, w.t_end_ns))
         if alert is not None:
             self.counters["alerts"] += 1
@@ -635,6 +654,7 @@ class Daemon:
                 "%s %s -> %s: %s (confidence %.2f)", key, alert.previous_state, alert.state, alert.fault,
                 alert.confidence)
         self._publish(key, alert, alert.time_ns)
+        self.recent_alerts.append({k: getattr(alert, k) for k in ("time_ns", "bearing", "fault", "state", "severity", "confidence")})
         if self.on_event is not None:
             self.on_event("alert", alert.model_dump(mode="json"))
 

@@ -20,7 +20,8 @@ EMBEDDED_RIG = {
 }
 
 
-def embedded_config(endpoint: str, recordings: str) -> dict:
+def embedded_config(endpoint: str, recordings: str, live_port: int | None = 8080) -> dict:
+    """The embedded default; ``live_port`` serves the live page on localhost (None: no page)."""
     return {
         "gateway": {"site": EMBEDDED_SITE, "id": "embedded"},
         "transport": {"kind": "zenoh", "zenoh": {"mode": "peer", "listen": [endpoint]}},
@@ -31,6 +32,7 @@ def embedded_config(endpoint: str, recordings: str) -> dict:
         ],
         "windows": {"length_s": 1.0, "overlap": 0.5},
         "recording": {"directory": recordings},
+        "live": {"enabled": live_port is not None, "port": 8080 if live_port is None else live_port},
     }
 
 
@@ -41,6 +43,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="the make-run default: virtual rig + daemon over zenoh on loopback, no config needed")
     p.add_argument("--endpoint", default="tcp/127.0.0.1:7447", help="--embedded: the daemon's listen endpoint")
     p.add_argument("--recordings", default="recordings", help="--embedded: recording directory")
+    p.add_argument("--live-port", type=int, default=8080,
+                   help="--embedded: serve the live page on http://127.0.0.1:PORT/ (0: any free port, -1: none)")
     p.add_argument("--duration", type=float, default=None, help="stop after this many seconds")
     p.add_argument("--json", action="store_true", help="print diagnoses and alerts as JSON lines")
     p.add_argument("--quiet", action="store_true", help="print alerts only, not every diagnosis")
@@ -61,7 +65,7 @@ def run(args: argparse.Namespace) -> int:
     if args.duration is not None and not args.duration > 0:
         raise InputError(f"--duration must be > 0 s, got {args.duration}")
     cfg = load_config(args.config) if args.config else load_config(
-        data=embedded_config(args.endpoint, args.recordings))
+        data=embedded_config(args.endpoint, args.recordings, None if args.live_port < 0 else args.live_port))
     setup_logging(cfg.logging.level)
 
     def on_event(kind: str, msg: dict) -> None:

@@ -106,7 +106,8 @@ def kurtogram_from_rfft(
         if np.any(np.isfinite(sk)):
             j = int(np.nanargmax(sk))
             if sk[j] > best[0]:
-                best = (float(sk[j]), level, j, (j * m * df, (j + 1) * m * df))
+                # For an odd n the last band's bins end half a bin above fs/2: its edge is Nyquist.
+                best = (float(sk[j]), level, j, (j * m * df, min((j + 1) * m * df, 0.5 * fs)))
     if not levels or not math.isfinite(best[0]):
         raise InputError(
             f"no kurtogram band of at least {min_bandwidth_hz:g} Hz fits a {n}-sample record at {fs:g} Hz"

@@ -216,8 +216,10 @@ def estimate_speed(
     max_jump = max(1, int(np.ceil(slew * (t[1] - t[0] if t.size > 1 else frame_s) / (cand[1] - cand[0]))))
     acc = score[:, 0].copy()
     back = np.zeros((cand.size, t.size), dtype=np.int64)
+    med = np.median(score, axis=0)
     for j in range(1, t.size):
         # Best predecessor within ±max_jump, with a small penalty on jumps to prefer smooth ridges.
+        penalty = 0.01 * med[j] / max_jump
         best = np.full(cand.size, -np.inf)
         arg = np.zeros(cand.size, dtype=np.int64)
         for d in range(-max_jump, max_jump + 1):
@@ -226,7 +228,7 @@ def estimate_speed(
                 shifted[d:] = acc[: cand.size - d] if d else acc
             else:
                 shifted[:d] = acc[-d:]
-            shifted = shifted - 0.01 * abs(d) / max_jump * np.median(score[:, j])
+            shifted = shifted - penalty * abs(d)
             better = shifted > best
             best[better] = shifted[better]
             arg[better] = (np.arange(cand.size) - d)[better]
@@ -237,6 +239,6 @@ def estimate_speed(
     for j in range(t.size - 1, 0, -1):
         path[j - 1] = back[path[j], j]
     speed = cand[path]
-    prominence = score[path, np.arange(t.size)] / np.maximum(np.median(score, axis=0), 1e-30)
+    prominence = score[path, np.arange(t.size)] / np.maximum(med, 1e-30)
     confidence = np.clip(1.0 - 1.0 / np.maximum(prominence, 1.0), 0.0, 1.0)
     return SpeedProfile(t_s=t, shaft_hz=speed, confidence=confidence, method="tacholess")

@@ -15,8 +15,11 @@ Adding log-odds is the naive-Bayes combination: exact if each part's log-odds ar
 parts are conditionally independent given the fault. Neither holds exactly (all parts read one signal),
 so the fused probability is reported with the evidence of each part, and two guards make it honest:
 
-* **disagreement** — if two parts each put ≥ `DISAGREE_P` on *different* labels, the verdict is
-  ``unknown`` (reason names both): a confident contradiction means one part is outside what it knows;
+* **disagreement** — if two parts each put ≥ `DISAGREE_P` on *different faults*, the verdict is
+  ``unknown`` (reason names both): a confident contradiction means one part is outside what it knows.
+  Healthy against a fault is not treated as a contradiction but left to the summed evidence: the
+  envelope cannot tell an outer-race spall from the healthy varying-compliance line (BPFO = VC), and
+  the response surface exists to overrule it there;
 * **out of range** — the classifier abstains when the record's features lie outside its training data
   (`ClassifierAssessor.out_of_range`); if the parts that remain are not decisive (top probability below
   `DECISIVE_P`), the verdict is ``unknown`` with that reason.
@@ -48,6 +51,10 @@ OOR_SIGMA = 8.0
 OOR_FRACTION = 0.25
 
 PARTS = ("envelope", "rsm", "classifier")
+
+#: Cage log-odds (nats, negative) the classifier gives when it sees a race or ball fault: the envelope
+#: assessor's cap on cage when a race/ball family is detected, detect_db / db_per_nat = 12 dB / 4 = 3.
+CAGE_EXPLAINED_NATS = 3.0
 
 
 def _part_probabilities(scores: dict[str, float]) -> dict[str, float]:
@@ -125,6 +132,11 @@ class ClassifierAssessor:
         for fault in FAULTS:
             if fault in p:
                 scores[fault] = float(np.clip(math.log(max(p[fault], floor) / p_h), -MAX_NATS, MAX_NATS))
+        # Explaining away across parts, as the envelope assessor does within itself: FTF (cage) lines are
+        # also the cage-rate modulation of race and ball faults. When the classifier sees such a fault, it
+        # says cage is less likely than healthy by the envelope's own cap (detect_db / db_per_nat).
+        if "cage" not in p and v["predicted"] != "healthy" and p[v["predicted"]] >= 0.5:
+            scores["cage"] = -CAGE_EXPLAINED_NATS
         notes.update(applicable=True, windows=int(X.shape[0]), probabilities=dict(p),
                      predicted=v["predicted"])
         if hasattr(self.model, "member_proba"):
@@ -176,7 +188,12 @@ def fused_diagnosis(
     notes = d.provenance.get("assessor_notes", {})
     per_part = {name: _part_probabilities(sc) for name, sc in recorded.items() if sc}
     confident = {name: max(p, key=p.get) for name, p in per_part.items() if max(p.values()) >= DISAGREE_P}
-    labels = set(confident.values())
+    # Only a contradiction between *faults* is one: healthy against a fault is the detection question the
+    # summed evidence answers — and must, because the envelope cannot tell an outer-race spall from the
+    # healthy varying-compliance line (BPFO = VC for a stationary outer race; PAPER.md §2), which is
+    # exactly where the response surface is meant to overrule it (issue 4).
+    labels = {lab for lab in confident.values() if lab != "healthy"}
+    confident = {n: lab for n, lab in confident.items() if lab in labels}
     reason = None
     if len(labels) > 1:
         reason = "parts disagree: " + ", ".join(f"{n} says {lab} ({per_part[n][lab]:.2f})"

@@ -56,7 +56,8 @@ def test_classifier_scores_are_log_odds_against_healthy(model):
     a = ClassifierAssessor(model, {})(ctx)
     p = a.notes["probabilities"]
     assert a.scores["inner_race"] == pytest.approx(np.log(p["inner_race"] / p["healthy"]), abs=1e-3)
-    assert "cage" not in a.scores  # no cage class in the training data: no opinion
+    # No cage class in the training data: cage is only ever explained away (a race fault is seen here).
+    assert a.scores["cage"] == -3.0
 
 
 class FixedOpinion:

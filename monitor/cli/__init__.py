@@ -13,25 +13,25 @@ import sys
 
 from simulator.errors import BearingMonitorError
 
-# Sub-command modules in the order `--help` lists them.
+# Sub-command modules in the order `--help` lists them: analysis, models, service, tools.
 COMMAND_MODULES = [
     "monitor.cli.freqs",
-    "monitor.cli.report",
-    "monitor.cli.router",
-    "monitor.cli.rsm",
-    "monitor.cli.bench",
-    "monitor.cli.simulate",
     "monitor.cli.diagnose",
     "monitor.cli.validate",
+    "monitor.cli.report",
+    "monitor.cli.trend",
+    "monitor.cli.simulate",
+    "monitor.cli.rsm",
     "monitor.cli.train",
     "monitor.cli.evaluate",
-    "monitor.cli.demo",
     "monitor.cli.run",
     "monitor.cli.rig",
     "monitor.cli.alerts",
-    "monitor.cli.replay",
-    "monitor.cli.trend",
     "monitor.cli.status",
+    "monitor.cli.replay",
+    "monitor.cli.router",
+    "monitor.cli.bench",
+    "monitor.cli.demo",
 ]
 
 

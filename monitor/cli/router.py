@@ -38,6 +38,8 @@ def router_config(args: argparse.Namespace):
     cfg = zenoh.Config()
     cfg.insert_json5("mode", json.dumps("router"))
     cfg.insert_json5("scouting/multicast/enabled", "false")
+    # Shared memory off: with zenoh 1.10's default every reconnecting client maps ~19 MB never released.
+    cfg.insert_json5("transport/shared_memory/enabled", "false")
     listen = args.listen or ["tcp/0.0.0.0:7447"]
     cfg.insert_json5("listen/endpoints", json.dumps(listen))
     if args.connect:

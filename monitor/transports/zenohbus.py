@@ -62,6 +62,11 @@ class ZenohOptions(TransportOptions):
         "block", description="publisher congestion control: block keeps every block when the link is slow")
     express: bool = Field(False, description="send at once instead of batching (lower latency, more packets)")
     tls: ZenohTls | None = Field(None, description="TLS for tls/ endpoints (mutual by default)")
+    shared_memory: bool = Field(
+        False, description="zenoh shared-memory transport between processes of one host. Off: with it on "
+                           "(zenoh 1.10's default) every new connection from a restarted publisher process "
+                           "maps ~19 MB that is never released (measured: RSS +19 MB per reconnect, flat "
+                           "with it off); TCP on loopback carries ~50k blocks/s, far above a gateway's load")
 
     @field_validator("listen", "connect")
     @classmethod
@@ -98,6 +103,7 @@ def zenoh_config(options: ZenohOptions):
     cfg.insert_json5("scouting/multicast/enabled", json.dumps(options.multicast_scouting))
     cfg.insert_json5("listen/endpoints", json.dumps(options.listen))
     cfg.insert_json5("connect/endpoints", json.dumps(options.connect))
+    cfg.insert_json5("transport/shared_memory/enabled", json.dumps(options.shared_memory))
     if options.tls is not None:
         tls = options.tls.link_config(listen=bool(options.listen), connect=bool(options.connect))
         cfg.insert_json5("transport/link/tls", json.dumps(tls))

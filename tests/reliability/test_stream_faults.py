@@ -147,3 +147,47 @@ def test_router_restart_is_reported_and_recovered_without_restarting_the_daemon(
     assert s["sequence_gaps"] == 40  # blocks 20-59 never came: counted
     assert [a for a in ev.alerts() if a["fault"] == "sensor_fault"] == []  # the network, not the sensor
     assert ev.diagnoses()[-1]["window_end_ns"] > t_back
+
+
+_PUBLISHER = r"""
+import sys, time
+from monitor.transports import make_transport
+with make_transport("zenoh", mode="peer", connect=[sys.argv[1]], shared_memory=sys.argv[2] == "1") as t:
+    t.wait_ready("plant/site1/pump3/de/accel/x", 5.0)
+    for i in range(100):
+        t.send("plant/site1/pump3/de/accel/x", bytes(10240))
+        time.sleep(0.005)
+"""
+
+
+def _rss_mb() -> float:
+    for line in Path("/proc/self/status").read_text().splitlines():
+        if line.startswith("VmRSS:"):
+            return int(line.split()[1]) / 1024
+    raise AssertionError("no VmRSS")
+
+
+SHM = False  # set True to see the leak this test guards against
+
+
+def test_publisher_restarts_do_not_grow_the_subscribers_memory():
+    """Each restart of a publisher process is a new zenoh connection. With zenoh's shared-memory transport
+    (on by default in zenoh 1.10) every one of them left ~19 MB mapped in the subscriber; our sessions turn
+    it off, so three reconnects (of publishers that ask for shared memory) add almost nothing."""
+    if not Path("/proc/self/status").exists():
+        import pytest
+
+        pytest.skip("needs /proc")
+    ep = f"tcp/127.0.0.1:{free_port()}"
+    with make_transport("zenoh", mode="peer", listen=[ep], queue_size=10_000, shared_memory=SHM) as rx:
+        rx.subscribe("plant/**")
+        got, rss = 0, []
+        for k in range(4):
+            subprocess.run([sys.executable, "-c", _PUBLISHER, ep, "1"], cwd=REPO, timeout=60, check=True,
+                           env={**os.environ, "PYTHONPATH": str(REPO)})
+            while rx.recv(0.2) is not None:
+                got += 1
+            rss.append(_rss_mb())
+    assert got == 400
+    # 19 MB per reconnect with shared memory; the bound leaves room for allocator noise, not for that.
+    assert rss[-1] - rss[0] < 8.0, rss

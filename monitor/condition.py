@@ -1,0 +1,358 @@
+"""Condition values of each window in the daemon: operating states, alarm limits, ISO 20816-3 zone, trends.
+
+Per window (one code path, `measure` + `ConditionMonitor.window`), from the window's samples and the
+diagnosis already computed for it:
+
+* ``overall_rms``: RMS of the window's samples, in the channel's units (m/s² or g), as
+  ``bearing-monitor trend`` computes it from recorded raw blocks;
+* ``velocity_rms_mm_s``: velocity r.m.s. in mm/s over the ISO 20816-3 measurement band of the shaft speed
+  (`monitor.dsp.severity.measurement_band`: 10–1000 Hz above 600 r/min, 2–1000 Hz below; the top is
+  clipped to Nyquist for fs < 2 kHz), integrated from acceleration (g converted with 9.80665 m/s²);
+* ``severity_index`` (the diagnosis' enveloped value), ``fault_probability`` = 1 − p(healthy), and
+  ``bpfo_snr_db`` / ``bpfi_snr_db`` / ``two_bsf_snr_db``: the SNR of the family's fundamental when it is part
+  of the verdict's evidence (the diagnosis keeps only the lines of its verdict; otherwise absent);
+* the ISO 20816-3 zone A–D of the velocity for the bearing's machine group and support (if configured).
+
+Limits: each bearing has operating states (shaft-speed bands); each state has upper limits on named
+quantities, set (``warning``, ``alarm``) or learned from the first ``baseline_windows`` windows seen in that
+state (`monitor.limits.learn_limit`: median + k·1.4826·MAD). A per-quantity state machine gives them the
+persistence and hysteresis of the alert policy (``raise_windows`` consecutive windows to go up,
+``clear_windows`` below the lowered clear thresholds to come down) and produces `Alert` s with fault
+``limit:<quantity>``. Outside every operating state, and in a window the diagnosis calls ``unknown``
+(flat/clipped sensor), nothing is judged: no vote.
+
+Trends: a bounded `monitor.trends.TrendStore` per bearing (its first axis), answered on
+``plant/<site>/<machine>/<bearing>/trend``.
+"""
+from __future__ import annotations
+
+import logging
+import math
+from collections import deque
+from typing import Any, Literal
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+
+from monitor import keys
+from monitor.alerts import Alert, AlertPolicy, iso_time
+from monitor.dsp.severity import iso20816_zone, measurement_band, velocity_rms
+from monitor.limits import Limit, learn_limit
+from monitor.trends import TrendStore
+
+log = logging.getLogger("bearing_monitor.condition")
+
+G_M_S2 = 9.80665  # standard gravity (ISO 80000-3), for channels in g
+QUANTITIES = ("overall_rms", "velocity_rms_mm_s", "severity_index", "fault_probability",
+              "bpfo_snr_db", "bpfi_snr_db", "two_bsf_snr_db")
+Quantity = Literal["overall_rms", "velocity_rms_mm_s", "severity_index", "fault_probability",
+                   "bpfo_snr_db", "bpfi_snr_db", "two_bsf_snr_db"]
+_FAMILY_OF_FAULT = {"outer_race": "bpfo", "inner_race": "bpfi", "ball": "two_bsf"}
+LIMIT_FAULT_PREFIX = "limit:"
+TREND_POINTS = 1000  # per bearing: ~8 min of 1 s windows at 50 % overlap; the recording keeps the rest
+_RANK = {"ok": 0, "warning": 1, "alarm": 2}
+_STATES = ("ok", "warning", "alarm")
+
+
+class _Model(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+# ---------------------------------------------------------------------------------------------- config
+class LimitSpec(_Model):
+    """One quantity's upper limits in one operating state: set, or learned from a baseline."""
+
+    warning: float | None = Field(None, description="set limit: warning at or above this value")
+    alarm: float | None = Field(None, description="set limit: alarm at or above this value (≥ warning)")
+    learn: bool = Field(False, description="learn warning/alarm from the first windows seen in the state")
+    baseline_windows: int = Field(30, ge=5, le=100_000, description="learn: windows of the baseline")
+    k_warning: float = Field(3.0, gt=0, le=100, description="learn: warning = median + k_warning·σ")
+    k_alarm: float = Field(6.0, gt=0, le=100, description="learn: alarm = median + k_alarm·σ")
+    hysteresis: float = Field(0.1, ge=0, lt=1, description="a level clears below threshold − hysteresis·|threshold|")
+
+    @model_validator(mode="after")
+    def _complete(self) -> "LimitSpec":
+        if self.learn:
+            if self.warning is not None or self.alarm is not None:
+                raise ValueError("a learned limit (learn = true) takes no 'warning'/'alarm'")
+            if self.k_alarm < self.k_warning:
+                raise ValueError("k_alarm must be >= k_warning")
+            return self
+        if self.warning is None or self.alarm is None:
+            raise ValueError("a set limit needs both 'warning' and 'alarm' (or learn = true)")
+        if not (math.isfinite(self.warning) and math.isfinite(self.alarm)):
+            raise ValueError("warning and alarm must be finite")
+        if self.alarm < self.warning:
+            raise ValueError(f"alarm ({self.alarm:g}) must be >= warning ({self.warning:g})")
+        return self
+
+
+class OperatingStateSpec(_Model):
+    """A shaft-speed band [rpm_min, rpm_max) with its limits. (No load band: the daemon has no load input.)"""
+
+    name: str
+    rpm_min: float = Field(0.0, ge=0, description="lowest speed of the state, inclusive")
+    rpm_max: float | None = Field(None, gt=0, description="top speed, exclusive (none: no upper bound)")
+    limits: dict[Quantity, LimitSpec] = Field(default_factory=dict)
+
+    @field_validator("name")
+    @classmethod
+    def _name(cls, v: str) -> str:
+        return keys.validate_id(v, "operating state name")
+
+    @model_validator(mode="after")
+    def _band(self) -> "OperatingStateSpec":
+        if self.rpm_max is not None and self.rpm_max <= self.rpm_min:
+            raise ValueError(f"rpm_max ({self.rpm_max:g}) must be > rpm_min ({self.rpm_min:g})")
+        return self
+
+    def contains(self, rpm: float) -> bool:
+        return self.rpm_min <= rpm and (self.rpm_max is None or rpm < self.rpm_max)
+
+
+class Iso20816Spec(_Model):
+    """Machine group and support of ISO 20816-3 Annex A: the zone A–D of each window's velocity r.m.s."""
+
+    group: Literal["group1", "group2"] = Field(..., description="group1: 300 kW–50 MW; group2: 15–300 kW")
+    support: Literal["rigid", "flexible"] = Field(..., description="support flexibility in the measuring direction")
+
+
+def check_operating_states(states: list[OperatingStateSpec]) -> list[OperatingStateSpec]:
+    """Unique names and no overlapping speed bands (a window must belong to at most one state)."""
+    names = [s.name for s in states]
+    dup = sorted({n for n in names if names.count(n) > 1})
+    if dup:
+        raise ValueError(f"operating state names repeat: {dup}")
+    ordered = sorted(states, key=lambda s: s.rpm_min)
+    for a, b in zip(ordered, ordered[1:]):
+        if a.rpm_max is None or a.rpm_max > b.rpm_min:
+            raise ValueError(f"operating states {a.name!r} and {b.name!r} overlap in speed")
+    return states
+
+
+# ---------------------------------------------------------------------------------------------- measure
+def measure(samples: np.ndarray, fs: float, units: str, shaft_hz: float, iso: Iso20816Spec | None = None) -> dict[str, Any]:
+    """The sample-based values of one window: overall RMS, ISO velocity r.m.s. and zone.
+
+    Parameters
+    ----------
+    samples : ndarray, shape (n,), acceleration in ``units`` ("m/s^2" or "g")
+    fs : sample rate in Hz
+    shaft_hz : the window's shaft speed (selects the ISO 20816-3 §4.3 measurement band)
+    iso : machine group and support, or None (no zone)
+
+    Returns ``{"overall_rms", "velocity_rms_mm_s", "velocity_band_hz", "iso20816"?}``; the velocity is NaN
+    (and no zone) when the window is too short or the band lies above Nyquist.
+    """
+    x = np.asarray(samples, dtype=float)
+    out: dict[str, Any] = {"overall_rms": float(np.sqrt(np.mean(x * x)))}
+    lo, hi = measurement_band(shaft_hz)
+    hi = min(hi, fs / 2.0)  # a slow channel (fs < 2 kHz) measures up to its Nyquist frequency
+    out["velocity_band_hz"] = [lo, hi]
+    if hi <= lo or x.size < 16:
+        out["velocity_rms_mm_s"] = math.nan
+        return out
+    scale = G_M_S2 if units == "g" else 1.0
+    v = velocity_rms(x * scale, fs, band_hz=(lo, hi))
+    out["velocity_rms_mm_s"] = v
+    if iso is not None:
+        z = iso20816_zone(v, iso.group, iso.support)
+        out["iso20816"] = {"zone": z.zone, "meaning": z.meaning, "group": z.group, "support": z.support,
+                           "boundaries_mm_s": list(z.boundaries_mm_s), "velocity_rms_mm_s": v}
+    return out
+
+
+def diagnosis_values(body: dict[str, Any]) -> dict[str, float]:
+    """The diagnosis-based quantities of a window (a diagnosis as JSON: ``model_dump(mode="json")``)."""
+    out: dict[str, float] = {}
+    si = body.get("severity_index")
+    if isinstance(si, (int, float)) and math.isfinite(si):
+        out["severity_index"] = float(si)
+    probs = body.get("probabilities") or {}
+    if isinstance(probs.get("healthy"), (int, float)):
+        out["fault_probability"] = 1.0 - float(probs["healthy"])
+    for e in body.get("evidence") or []:
+        fam = _FAMILY_OF_FAULT.get(e.get("fault", ""))
+        if fam and e.get("name") == f"{fam}*1" and isinstance(e.get("snr_db"), (int, float)):
+            out[f"{fam}_snr_db"] = float(e["snr_db"])
+    return out
+
+
+# ---------------------------------------------------------------------------------------------- limits
+class _LimitMachine:
+    """ok → warning → alarm of one quantity of one bearing, the persistence rule of `monitor.alerts`."""
+
+    def __init__(self, policy: AlertPolicy) -> None:
+        self.policy = policy
+        self.state = "ok"
+        self.recent: deque[tuple[int, int, dict]] = deque(maxlen=max(policy.raise_windows, policy.clear_windows))
+
+    def update(self, raise_level: int, clear_level: int, info: dict) -> tuple[str, str, int] | None:
+        """Feed one window's votes; (new state, old state, deciding windows) on a change."""
+        p = self.policy
+        self.recent.append((raise_level, clear_level, info))
+        rank = _RANK[self.state]
+        up = list(self.recent)[-p.raise_windows:]
+        down = list(self.recent)[-p.clear_windows:]
+        if len(up) == p.raise_windows and all(r > rank for r, _, _ in up):
+            return self._go(_STATES[min(r for r, _, _ in up)], len(up))
+        if rank > 0 and len(down) == p.clear_windows and all(c < rank for _, c, _ in down):
+            return self._go(_STATES[max(c for _, c, _ in down)], len(down))
+        return None
+
+    def _go(self, new: str, n: int) -> tuple[str, str, int]:
+        old, self.state = self.state, new
+        return new, old, n
+
+
+def _levels(value: float, lim: Limit, hysteresis: float) -> tuple[int, int]:
+    """(raise level, clear level) of a value: clear thresholds lowered by hysteresis·|threshold|."""
+    up = _RANK[lim.level(value)]
+    w_c = lim.warning - hysteresis * abs(lim.warning)
+    a_c = lim.alarm - hysteresis * abs(lim.alarm)
+    down = 2 if value >= a_c else 1 if value >= w_c else 0
+    return up, down
+
+
+class _BearingCondition:
+    def __init__(self, site: str, bearing, policy: AlertPolicy) -> None:
+        self.site, self.bearing, self.policy = site, bearing, policy
+        self.states: list[OperatingStateSpec] = list(getattr(bearing, "operating_states", None) or [])
+        # Limits in force per (state, quantity): set ones now, learned ones once their baseline is complete.
+        self.limits: dict[tuple[str, str], Limit] = {}
+        self.baselines: dict[tuple[str, str], list[float]] = {}
+        for s in self.states:
+            for q, spec in s.limits.items():
+                if spec.learn:
+                    self.baselines[(s.name, q)] = []
+                else:
+                    self.limits[(s.name, q)] = Limit(spec.warning, spec.alarm, source="config")
+        self.machines: dict[str, _LimitMachine] = {}
+        self.last_state: str | None = None
+
+    def state_for(self, rpm: float) -> OperatingStateSpec | None:
+        return next((s for s in self.states if s.contains(rpm)), None)
+
+
+class ConditionMonitor:
+    """Operating-state limits and trends of every bearing of a gateway (called in window order)."""
+
+    def __init__(self, site: str, bearings, policy: AlertPolicy, *, trend_points: int = TREND_POINTS) -> None:
+        self.site = site
+        self.policy = policy
+        self.bearings = {keys.bearing_prefix(site, b.machine, b.id): _BearingCondition(site, b, policy) for b in bearings}
+        self.trends = TrendStore(max_points=trend_points)
+
+    def window(self, bearing_path: str, values: dict[str, float], rpm: float, time_ns: int, *, judge: bool,
+               zone: str | None = None, trend_extra: dict[str, float] | None = None) -> tuple[dict, list[Alert], list[dict]]:
+        """Judge one window of a bearing's first axis against its operating state's limits.
+
+        Parameters
+        ----------
+        values : quantity name -> value of this window (NaN or absent: not available)
+        rpm : the window's shaft speed (selects the operating state)
+        judge : False for a window the diagnosis calls ``unknown``: no vote, no learning
+        zone : the window's ISO 20816-3 zone (goes into the alert text)
+        trend_extra : more values to keep in the trend only (confidence, shaft_hz)
+
+        Returns (fields for the diagnosis message, limit alerts, learned-limit messages).
+        """
+        bc = self.bearings[bearing_path]
+        b = bc.bearing
+        finite = {k: float(v) for k, v in values.items() if isinstance(v, (int, float)) and math.isfinite(v)}
+        self.trends.add(bearing_path, time_ns, {**finite, **(trend_extra or {})})
+        state = bc.state_for(rpm)
+        fields: dict[str, Any] = {"operating_state": state.name if state else None}
+        alerts: list[Alert] = []
+        learned: list[dict] = []
+        if state is None or not judge:
+            return fields, alerts, learned
+        levels: dict[str, str] = {}
+        for q, spec in state.limits.items():
+            k = (state.name, q)
+            lim = bc.limits.get(k)
+            v = finite.get(q)
+            if lim is None:  # still learning
+                if v is not None:
+                    base = bc.baselines[k]
+                    base.append(v)
+                    if len(base) >= spec.baseline_windows:
+                        lim = bc.limits[k] = learn_limit(base, k_warning=spec.k_warning, k_alarm=spec.k_alarm,
+                                                         min_points=spec.baseline_windows)
+                        learned.append(self._learned(b, state.name, q, lim, base, spec, time_ns))
+                        bc.baselines[k] = []
+                levels[q] = "learning"
+                continue
+            if v is None:
+                # A fault line not among the verdict's evidence did not stand out of the envelope floor
+                # (the diagnosis keeps only its verdict's lines): below its limit. Other quantities are
+                # always present; NaN (a window too short for the velocity band) is no vote.
+                if q.endswith("_snr_db"):
+                    v = -math.inf
+                else:
+                    continue
+            up, down = _levels(v, lim, spec.hysteresis) if math.isfinite(v) else (0, 0)
+            levels[q] = _STATES[up]
+            m = bc.machines.setdefault(q, _LimitMachine(self.policy))
+            info = {"value": v, "state": state.name}
+            change = m.update(up, down, info)
+            if change is not None:
+                alerts.append(self._alert(b, q, v, lim, change, state.name, zone, time_ns))
+        fields["limit_levels"] = levels
+        return fields, alerts, learned
+
+    def _alert(self, b, q: str, v: float, lim: Limit, change, state_name: str, zone: str | None, time_ns: int) -> Alert:
+        new, old, n = change
+        zone_s = f", ISO 20816-3 zone {zone}" if zone else ""
+        shown = f"{v:.4g}" if math.isfinite(v) else "absent"
+        if new == "ok":
+            reason = f"{q} back below its limits for {n} windows (operating state {state_name}{zone_s})"
+        else:
+            thr = lim.alarm if new == "alarm" else lim.warning
+            reason = (f"{q} {shown} at or above its {new} limit {thr:.4g} for {n} consecutive windows "
+                      f"(operating state {state_name}{zone_s})")
+        evidence = (f"quantity={q} value={shown} warning={lim.warning:.6g} alarm={lim.alarm:.6g} "
+                    f"limit_source={lim.source.replace(' ', '_')} operating_state={state_name}"
+                    + (f" iso_zone={zone}" if zone else ""))
+        return Alert(bearing=b.id, machine=b.machine, site=self.site, fault=LIMIT_FAULT_PREFIX + q,
+                     severity={"ok": "none", "warning": "medium", "alarm": "high"}[new],
+                     severity_index=0.0, confidence=1.0, state=new, previous_state=old, time=iso_time(time_ns),
+                     time_ns=time_ns, windows=n, evidence=evidence, reason=reason)
+
+    def _learned(self, b, state_name: str, q: str, lim: Limit, base: list[float], spec: LimitSpec, time_ns: int) -> dict:
+        msg = {"bearing": b.id, "machine": b.machine, "site": self.site, "operating_state": state_name,
+               "quantity": q, "warning": lim.warning, "alarm": lim.alarm, "source": lim.source,
+               "baseline_windows": len(base), "baseline_median": float(np.median(base)),
+               "k_warning": spec.k_warning, "k_alarm": spec.k_alarm, "time": iso_time(time_ns), "time_ns": time_ns}
+        log.info("%s/%s: %s limits learned in operating state %s: warning %.4g, alarm %.4g (%s)",
+                 b.machine, b.id, q, state_name, lim.warning, lim.alarm, lim.source)
+        return msg
+
+    def snapshot(self) -> dict[str, Any]:
+        """Per bearing: the limits in force, baselines still learning, and each quantity's limit state."""
+        out = {}
+        for path, bc in self.bearings.items():
+            if not bc.states:
+                continue
+            out[path] = {
+                "limits": {f"{s}/{q}": {"warning": lim.warning, "alarm": lim.alarm, "source": lim.source}
+                           for (s, q), lim in bc.limits.items()},
+                "learning": {f"{s}/{q}": len(v) for (s, q), v in bc.baselines.items() if (s, q) not in bc.limits},
+                "states": {q: m.state for q, m in bc.machines.items()},
+            }
+        return out
+
+    def trend(self, bearing_path: str) -> dict[str, Any]:
+        """What ``.../trend`` answers: each quantity's recent series and its growth (`TrendStore.growth`)."""
+        bc = self.bearings[bearing_path]
+        out: dict[str, Any] = {}
+        for q in self.trends.quantities(bearing_path):
+            t, v = self.trends.series(bearing_path, q)
+            g = self.trends.growth(bearing_path, q)
+            out[q] = {"t_ns": [int(x) for x in t], "values": [float(x) for x in v],
+                      "growth": None if g is None else {
+                          "points": g.points, "slope_per_day": g.slope_per_day,
+                          "relative_per_day": g.relative_per_day if math.isfinite(g.relative_per_day) else None,
+                          "t_stat": g.t_stat if math.isfinite(g.t_stat) else None, "significant": g.significant}}
+        return {"bearing": bc.bearing.id, "machine": bc.bearing.machine, "site": self.site,
+                "max_points": self.trends.max_points, "quantities": out}

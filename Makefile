@@ -6,7 +6,7 @@ BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 DATA   ?= ../shared/data/cwru
 
-.PHONY: run test bench validate setup clean
+.PHONY: run test bench soak validate setup clean
 
 setup: $(STAMP)
 
@@ -24,6 +24,10 @@ test: $(STAMP)
 
 bench: $(STAMP)
 	$(BIN)/bearing-monitor bench
+
+# Not part of `make test`: 16 channels of sustained load with faults injected (deploy/soak.py).
+soak: $(STAMP)
+	SOAK_MINUTES=$(or $(SOAK_MINUTES),10) $(BIN)/python deploy/soak.py
 
 validate: $(STAMP)
 	$(BIN)/bearing-monitor validate $(DATA)

@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import logging
 import math
+import threading
 from collections import deque
 from typing import Any, Literal
 
@@ -242,6 +243,8 @@ class ConditionMonitor:
         self.policy = policy
         self.bearings = {keys.bearing_prefix(site, b.machine, b.id): _BearingCondition(site, b, policy) for b in bearings}
         self.trends = TrendStore(max_points=trend_points)
+        # window() runs on the daemon's analysis threads, trend()/snapshot() on zenoh's query thread.
+        self._lock = threading.Lock()
 
     def window(self, bearing_path: str, values: dict[str, float], rpm: float, time_ns: int, *, judge: bool,
                zone: str | None = None, trend_extra: dict[str, float] | None = None) -> tuple[dict, list[Alert], list[dict]]:
@@ -257,6 +260,10 @@ class ConditionMonitor:
 
         Returns (fields for the diagnosis message, limit alerts, learned-limit messages).
         """
+        with self._lock:
+            return self._window(bearing_path, values, rpm, time_ns, judge, zone, trend_extra)
+
+    def _window(self, bearing_path, values, rpm, time_ns, judge, zone, trend_extra):
         bc = self.bearings[bearing_path]
         b = bc.bearing
         finite = {k: float(v) for k, v in values.items() if isinstance(v, (int, float)) and math.isfinite(v)}
@@ -331,6 +338,10 @@ class ConditionMonitor:
     def snapshot(self) -> dict[str, Any]:
         """Per bearing: the limits in force, baselines still learning, and each quantity's limit state."""
         out = {}
+        with self._lock:
+            return self._snapshot(out)
+
+    def _snapshot(self, out: dict) -> dict:
         for path, bc in self.bearings.items():
             if not bc.states:
                 continue
@@ -344,6 +355,10 @@ class ConditionMonitor:
 
     def trend(self, bearing_path: str) -> dict[str, Any]:
         """What ``.../trend`` answers: each quantity's recent series and its growth (`TrendStore.growth`)."""
+        with self._lock:
+            return self._trend(bearing_path)
+
+    def _trend(self, bearing_path: str) -> dict[str, Any]:
         bc = self.bearings[bearing_path]
         out: dict[str, Any] = {}
         for q in self.trends.quantities(bearing_path):

@@ -36,6 +36,7 @@ import numpy as np
 
 from monitor import keys, wire
 from monitor.alerts import Alert, AlertEngine, iso_time, verdict_from_diagnosis
+from monitor.condition import ConditionMonitor, diagnosis_values, measure
 from monitor.config import BearingSection, GatewayConfig
 from monitor.sensorhealth import SensorHealth
 from monitor.transports import Transport, TransportError, make_transport
@@ -137,6 +138,8 @@ class Window:
     t0_ns: int
     index: int = 0  # position among this channel's windows: results are released in this order
     enqueued: float = field(default_factory=time.monotonic)
+    speed: dict | None = None     # the speed source's reading for this window (published with the diagnosis)
+    measures: dict | None = None  # monitor.condition.measure: overall RMS, ISO velocity and zone
 
     @property
     def t_end_ns(self) -> int:
@@ -191,7 +194,9 @@ class Daemon:
         self.counters = {"messages": 0, "malformed": 0, "unknown_keys": 0, "windows_analysed": 0,
                          "windows_dropped": 0, "analysis_errors": 0, "publish_errors": 0, "alerts": 0,
                          "transport_failures": 0, "transport_disconnects": 0, "ingest_errors": 0,
-                         "recording_errors": 0, "sensor_faults": 0, "speed_fallbacks": 0}
+                         "recording_errors": 0, "sensor_faults": 0, "speed_fallbacks": 0, "limit_alerts": 0}
+        # Operating states, limits, ISO zone and trends of each bearing (monitor.condition).
+        self.conditions = ConditionMonitor(self.site, config.bearings, config.alerting)
         self._speed_warned: set[str] = set()
         self.sensors = SensorHealth(self.site, {k: (b.machine, b.id) for k, b in self.by_key.items()}, config.alerting)
         self._links_lost = False
@@ -331,6 +336,10 @@ class Daemon:
         if pub is not None and hasattr(pub, "declare_queryable"):
             pub.declare_queryable(keys.status_key(self.site, cfg.gateway.id), lambda: json.dumps(self.status()).encode())
             pub.declare_queryable(keys.alerts_state_key(self.site, cfg.gateway.id), self._alerts_state)
+            for b in cfg.bearings:
+                path = keys.bearing_prefix(self.site, b.machine, b.id)
+                pub.declare_queryable(keys.trend_key(self.site, b.machine, b.id),
+                                      lambda path=path: json.dumps(self.conditions.trend(path)).encode())
             pub.declare_token(keys.alive_key(self.site, cfg.gateway.id))
         if pub is not None and own and cfg.transport.kind == "mcap" and self.by_key:
             # Replay republishing: give subscribers a moment to match, or the first blocks go nowhere.
@@ -543,6 +552,9 @@ class Daemon:
         counted (``speed_fallbacks``) and logged once per channel, never silent.
         """
         s = w.bearing.speed
+        # What the window's speed came from, published and recorded with its diagnosis ("speed").
+        w.speed = {"source": s.source, "shaft_hz": s.rpm / 60.0 if s.rpm else None, "confidence": 1.0,
+                   "fallback": False}
         if s.source == "fixed":
             return s.rpm / 60.0
         if s.source == "tacho":
@@ -551,11 +563,14 @@ class Daemon:
                 from monitor.dsp.speed import speed_from_tacho
 
                 try:
-                    return speed_from_tacho(latest[0], latest[1], pulses_per_rev=s.pulses_per_rev).mean_hz
+                    prof = speed_from_tacho(latest[0], latest[1], pulses_per_rev=s.pulses_per_rev)
+                    w.speed.update(shaft_hz=prof.mean_hz, confidence=float(np.mean(prof.confidence)))
+                    return prof.mean_hz
                 except BearingMonitorError as exc:
                     self._speed_fallback(w.key, f"tacho {s.tacho_key}: {exc}")
             else:
                 self._speed_fallback(w.key, f"no tacho blocks on {s.tacho_key} yet")
+            w.speed.update(confidence=None, fallback=True)
             return s.rpm / 60.0 if s.rpm else None
         from monitor.dsp.speed import estimate_speed
 
@@ -566,9 +581,12 @@ class Daemon:
         # 0.25 s frames (4 Hz before interpolation), shorter for short windows: the tracker needs 2 frames
         frame_s = min(0.25, w.samples.shape[0] / w.fs / 2.0)
         try:
-            return estimate_speed(w.samples, w.fs, nominal_hz=nominal, tolerance=tol, frame_s=frame_s).mean_hz
+            prof = estimate_speed(w.samples, w.fs, nominal_hz=nominal, tolerance=tol, frame_s=frame_s)
+            w.speed.update(shaft_hz=prof.mean_hz, confidence=float(np.mean(prof.confidence)))
+            return prof.mean_hz
         except BearingMonitorError as exc:
             self._speed_fallback(w.key, f"tacholess estimate: {exc}")
+            w.speed.update(confidence=None, fallback=True)
             return nominal
 
     def _speed_fallback(self, key: str, why: str) -> None:
@@ -603,6 +621,9 @@ class Daemon:
             d = self._pool.submit(self.analyse, w.samples, w.fs, b.bearing_geometry, shaft_hz, provenance=prov).result()
         else:
             d = self.analyse(w.samples, w.fs, b.bearing_geometry, shaft_hz, provenance=prov)
+        w.measures = measure(w.samples, w.fs, b.units, shaft_hz, b.iso20816)
+        if w.speed is not None:
+            w.speed["shaft_hz"] = shaft_hz
         self.counters["windows_analysed"] += 1
         self._release(w.key, w.index, w, d)
 
@@ -630,9 +651,11 @@ class Daemon:
         """Publish, record and print one window's diagnosis and feed the alert state machine."""
         b = w.bearing
         body = d.model_dump(mode="json") if hasattr(d, "model_dump") else dict(d)
-        msg = {"bearing": b.id, "machine": b.machine, "site": self.site, "axis": w.axis, "key": w.key,
-               "time": iso_time(w.t_end_ns), "window_start_ns": w.t0_ns, "window_end_ns": w.t_end_ns, **body}
         bearing_path = keys.bearing_prefix(self.site, b.machine, b.id)
+        cond, limit_alerts, learned = self._condition(w, d, body, bearing_path)
+        msg = {"bearing": b.id, "machine": b.machine, "site": self.site, "axis": w.axis, "key": w.key,
+               "time": iso_time(w.t_end_ns), "window_start_ns": w.t0_ns, "window_end_ns": w.t_end_ns, **body,
+               **cond}
         self.last_diagnosis[f"{bearing_path}/{w.axis}"] = {
             k: msg.get(k) for k in ("bearing", "axis", "time", "fault", "confidence", "severity", "shaft_hz")}
         self._publish(keys.diagnosis_key(self.site, b.machine, b.id), msg, w.t_end_ns, "bearing_monitor.Diagnosis")
@@ -647,6 +670,33 @@ class Daemon:
         if alert is not None:
             self.counters["alerts"] += 1
             self._publish_alert(alert)
+        for m in learned:
+            self._publish(keys.limits_key(self.site, b.machine, b.id), m, w.t_end_ns, "bearing_monitor.Limit")
+        for a in limit_alerts:
+            self.counters["alerts"] += 1
+            self.counters["limit_alerts"] += 1
+            self._publish_alert(a)
+
+    def _condition(self, w: Window, d: Any, body: dict, bearing_path: str) -> tuple[dict, list[Alert], list[dict]]:
+        """New keys of the diagnosis message (speed, overall/velocity RMS, ISO zone, fault probability, SNRs,
+        operating state, limit levels) and, on the bearing's first axis, its limit alerts and learned limits."""
+        m = w.measures or {}
+        values = {"overall_rms": m.get("overall_rms"), "velocity_rms_mm_s": m.get("velocity_rms_mm_s"),
+                  "fault_probability": None, **diagnosis_values(body)}
+        # NaN (a velocity band above Nyquist, ...) is published as null: the messages stay strict JSON.
+        fields: dict[str, Any] = {k: v if isinstance(v, (int, float)) and np.isfinite(v) else None
+                                  for k, v in values.items() if k != "severity_index"}
+        fields["velocity_band_hz"] = m.get("velocity_band_hz")
+        iso = m.get("iso20816")
+        fields["iso20816"] = iso
+        fields["speed"] = w.speed
+        if w.key not in self.primary or w.speed is None or not w.speed.get("shaft_hz"):
+            return fields, [], []
+        extra = {k: float(body[k]) for k in ("confidence", "shaft_hz") if isinstance(body.get(k), (int, float))}
+        state, alerts, learned = self.conditions.window(
+            bearing_path, values, w.speed["shaft_hz"] * 60.0, w.t_end_ns, judge=str(d.fault) != "unknown",
+            zone=iso["zone"] if iso else None, trend_extra=extra)
+        return {**fields, **state}, alerts, learned
 
     def _publish_alert(self, alert: Alert) -> None:
         key = keys.alert_key(self.site, alert.machine, alert.bearing)
@@ -713,6 +763,7 @@ class Daemon:
             "counters": dict(self.counters), "analysis_queue": self._queue.qsize(), "transport_stats": tstats,
             "last_diagnosis": dict(self.last_diagnosis),
             "alerts": [s.model_dump(mode="json", exclude={"last_alert"}) for s in self.engine.snapshot()],
+            "operating_limits": self.conditions.snapshot(),
             "recording": rec or {"enabled": False}, "last_error": self.last_error,
         }
 

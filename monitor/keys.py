@@ -3,6 +3,8 @@
     plant/<site>/<machine>/<bearing>/accel/<axis>     raw blocks (wire.py payloads)
     plant/<site>/<machine>/<bearing>/diagnosis        Diagnosis JSON
     plant/<site>/<machine>/<bearing>/alert            Alert JSON
+    plant/<site>/<machine>/<bearing>/limits           learned alarm limit JSON
+    plant/<site>/<machine>/<bearing>/trend            queryable (recent trend of the bearing)
     plant/<site>/<gateway>/bearing-monitor/status     queryable (daemon status JSON)
     plant/<site>/<gateway>/bearing-monitor/alive      liveliness token
     plant/<site>/<gateway>/bearing-monitor/alerts     queryable (current state of every bearing)
@@ -25,6 +27,7 @@ SERVICE = "bearing-monitor"
 ALL_ALERTS = "plant/**/alert"
 ALL_DIAGNOSES = "plant/**/diagnosis"
 ALL_RAW = "plant/**/accel/*"
+ALL_TRENDS = "plant/*/*/*/trend"
 
 
 class KeyExprError(InputError):
@@ -53,6 +56,16 @@ def diagnosis_key(site: str, machine: str, bearing: str) -> str:
 
 def alert_key(site: str, machine: str, bearing: str) -> str:
     return bearing_prefix(site, machine, bearing) + "/alert"
+
+
+def trend_key(site: str, machine: str, bearing: str) -> str:
+    """Queryable answering the bearing's recent trend (monitor.condition)."""
+    return bearing_prefix(site, machine, bearing) + "/trend"
+
+
+def limits_key(site: str, machine: str, bearing: str) -> str:
+    """Learned alarm limits of the bearing, one JSON message each when learned."""
+    return bearing_prefix(site, machine, bearing) + "/limits"
 
 
 def service_prefix(site: str, gateway: str) -> str:

@@ -31,11 +31,16 @@ FAMILIES = {"outer_race": "bpfo", "inner_race": "bpfi", "ball": "two_bsf", "cage
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
+    from monitor.cli._stream import add_zenoh_flags
+
     p = sub.add_parser("trend", help="trends of the recorded diagnoses per bearing (overall, envelope, families)")
-    p.add_argument("path", metavar="FILE.mcap", help="recording (a .mcap file or a directory of segments)")
+    p.add_argument("path", metavar="FILE.mcap", nargs="?", help="recording (a .mcap file or a directory of segments)")
+    p.add_argument("--live", action="store_true", help="ask running daemons instead (.../<bearing>/trend queryables)")
+    p.add_argument("--timeout", type=float, default=2.0, help="--live: seconds to wait for replies")
     p.add_argument("--bearing", default=None, help="only this bearing (id, or machine/bearing)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--plot", default=None, metavar="OUT.png", help="write the trend panels as a PNG")
+    add_zenoh_flags(p)
     p.set_defaults(func=run)
 
 
@@ -51,6 +56,9 @@ def points_from_diagnosis(msg: dict[str, Any]) -> dict[str, float]:
     prov = msg.get("provenance") or {}
     if isinstance(prov.get("overall_rms"), (int, float)):
         out["overall_rms"] = float(prov["overall_rms"])
+    for k in ("overall_rms", "velocity_rms_mm_s"):  # the daemon's condition values (monitor.condition)
+        if isinstance(msg.get(k), (int, float)) and math.isfinite(msg[k]):
+            out[k] = float(msg[k])
     notes = (prov.get("assessor_notes") or {}).get("envelope") or {}
     for fault, fam in FAMILIES.items():
         if isinstance((notes.get(fault) or {}).get("evidence_db"), (int, float)):
@@ -212,9 +220,46 @@ def _fmt(v: float | None) -> str:
     return f"{v:.4g}"
 
 
+def run_live(args: argparse.Namespace) -> int:
+    """Print the daemons' live trends: per bearing each quantity's points, last value and growth."""
+    import json
+
+    from monitor import keys
+    from monitor.cli._stream import zenoh_options
+    from monitor.transports import make_transport
+    from simulator.errors import BearingMonitorError
+
+    with make_transport("zenoh", zenoh_options(args)) as t:
+        replies = t.query(keys.ALL_TRENDS, timeout=args.timeout)
+    if not replies:
+        raise BearingMonitorError(f"no daemon answered on {keys.ALL_TRENDS} within {args.timeout:g} s")
+    trends = {}
+    for key, payload in sorted(replies):
+        tr = json.loads(payload)
+        if args.bearing is None or args.bearing in (tr.get("bearing"), f"{tr.get('machine')}/{tr.get('bearing')}"):
+            trends[key] = tr
+    if args.json:
+        print_json(trends)
+        return 0
+    for key, tr in trends.items():
+        print(f"{key}: {tr['machine']}/{tr['bearing']} (last {tr['max_points']} windows kept)")
+        rows = []
+        for q, s in tr["quantities"].items():
+            g = s.get("growth") or {}
+            rows.append((q, len(s["values"]), _fmt(s["values"][-1] if s["values"] else None),
+                         _fmt(g.get("slope_per_day")), _fmt(g.get("t_stat")), "rising" if g.get("significant") else ""))
+        print(table(rows, ["quantity", "n", "last", "slope/day", "t", "trend"]))
+        print()
+    return 0
+
+
 def run(args: argparse.Namespace) -> int:
     from simulator import InputError
 
+    if args.live:
+        return run_live(args)
+    if args.path is None:
+        raise InputError("trend needs a recording FILE.mcap, or --live to ask running daemons")
     data = collect(args.path, args.bearing)
     store = data["store"]
     if not store.bearings():

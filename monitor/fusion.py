@@ -70,8 +70,9 @@ def _part_probabilities(scores: dict[str, float]) -> dict[str, float]:
 class ClassifierAssessor:
     """Assessor wrapping a fitted `models.classifiers.EnsembleClassifier` (or `FaultClassifier`).
 
-    The record in ``ctx.x`` is cut into windows of `models.training.window_length_s` (≥ 1 s, 4/FTF; the
-    whole record if shorter but long enough) every half window; features at the refined shaft speed;
+    The record in ``ctx.x`` is cut into windows of the model's training length (``window_s``, else the
+    card's, else `models.training.window_length_s`: ≥ 1 s and 4/FTF; the whole record if shorter but
+    long enough) every half window; features at the refined shaft speed;
     the window probabilities are combined as the mean log-probability (`models.training.recording_verdicts`).
 
     Parameters
@@ -83,7 +84,8 @@ class ClassifierAssessor:
 
     name = "classifier"
 
-    def __init__(self, model: Any = None, card: dict | None = None, *, weight: float = 1.0):
+    def __init__(self, model: Any = None, card: dict | None = None, *, weight: float = 1.0,
+                 window_s: float | None = None):
         if model is None:
             from models.artifacts import load_classifier
 
@@ -91,6 +93,12 @@ class ClassifierAssessor:
         self.model = model
         self.card = card or {}
         self.weight = float(weight)
+        # The window length the model was trained on (features depend on the resolution): given, else
+        # from the card, else the training default.
+        if window_s is None:
+            w = self.card.get("data", {}).get("windows", {}).get("window_s")
+            window_s = float(w) if isinstance(w, (int, float)) else None
+        self.window_s = window_s
         sha = str(self.card.get("sha256", "unsaved"))[:12]
         self.version = f"{sha}/features-{getattr(model, 'feature_version_', '?')}"
 
@@ -100,17 +108,18 @@ class ClassifierAssessor:
         return frac > OOR_FRACTION, frac
 
     def __call__(self, ctx: AnalysisContext) -> Assessment:
-        from models.training import Recording, recording_verdicts, windows_of
+        from models.training import Recording, recording_verdicts, window_length_s, windows_of
         from monitor.dsp.features import extract_features, min_window_s
         from simulator.errors import InputError
 
         notes: dict[str, Any] = {}
         try:
-            need = min_window_s(ctx.geometry, ctx.shaft_hz)
-            dur = ctx.x.size / ctx.fs
-            w_s = max(1.0, need) if dur >= max(1.0, need) else dur
             rec = Recording(x=np.asarray(ctx.x, dtype=float), fs=ctx.fs, shaft_hz=ctx.shaft_hz,
                             geometry=ctx.geometry, label="healthy", name="record")
+            want = window_length_s(rec, self.window_s)
+            dur = ctx.x.size / ctx.fs
+            # A record shorter than the training window (but long enough for the features) is one window.
+            w_s = want if dur >= want else max(dur, min_window_s(ctx.geometry, ctx.shaft_hz))
             X = np.vstack([extract_features(w, ctx.fs, ctx.geometry, ctx.shaft_hz).values
                            for w in windows_of(rec, w_s, 0.5 * w_s)])
         except InputError as exc:

@@ -107,7 +107,7 @@ def run(args: argparse.Namespace) -> int:
         msg = f"fold {i}/{len(names)} {name}: classifier {recording_verdicts(p, list(m.classes_), test.recordings[sel])[name]['predicted']}"
         if not args.no_fusion:
             rec = by_name[name]
-            ca = ClassifierAssessor(m, {"sha256": f"fold-{i}"})
+            ca = ClassifierAssessor(m, {"sha256": f"fold-{i}"}, window_s=args.window_s)
             for key, parts in ABLATION.items():
                 d = fused_diagnosis(rec.x, rec.fs, rec.geometry, rec.shaft_hz, parts=parts, classifier=ca,
                                     provenance={"source": name})
@@ -170,7 +170,7 @@ def _trials(args, factory, rig, train_windows, *, no_fusion: bool) -> dict:
         return {}
     from monitor.fusion import ClassifierAssessor, fused_diagnosis
 
-    ca = ClassifierAssessor(m, {"sha256": "rig+data"})
+    ca = ClassifierAssessor(m, {"sha256": "rig+data"}, window_s=args.window_s)
     for n, trial in TRIALS.items():
         sim = simulate(params, trial.defects, rpm=trial.rpm, duration_s=2.0, fs=25_600.0, sensor=True)
         x = sim.accel_ms2[:, 0]

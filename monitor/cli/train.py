@@ -44,7 +44,8 @@ def add_data_arguments(p: argparse.ArgumentParser, *, data_default: list[str] | 
     p.add_argument("--kinds", default="svm,mlp,forest", help="classifiers of the ensemble (default all three)")
     p.add_argument("--features", default="envelope",
                    help="feature set: envelope, envelope+time, dimensionless, all (default envelope)")
-    p.add_argument("--window-s", type=float, default=None, help="window length in s (default: ≥ 1 s, 4/FTF)")
+    p.add_argument("--window-s", type=float, default=2.0,
+                   help="window length in s (default 2: 0.5 Hz resolution; docs/classifiers.md compares 1 s)")
     p.add_argument("--hop-s", type=float, default=0.25,
                    help="hop between windows of a --data recording in s (default 0.25: overlapping windows "
                         "of one recording stay in one split group)")
@@ -137,7 +138,8 @@ def run(args: argparse.Namespace) -> int:
         "rig": None if rig is None else {"cases": args.rig, "seed": args.seed, "design": "models.training.rig_design",
                                          **rig.summary()},
         "recordings": [{"dir": d, **ds.summary()} for d, ds in zip(args.data or [], real)],
-        "windows": {"window_s": args.window_s or "max(1 s, 4/FTF)", "hop_s_recordings": args.hop_s},
+        "windows": {"window_s": args.window_s if args.window_s else "max(1 s, 4/FTF)",
+                    "hop_s_recordings": args.hop_s},
         "split": "cross-validation folds by recording (GroupKFold); calibration on the same folds",
         "acknowledgement": "Case Western Reserve University Bearing Data Center" if args.data else None,
     }

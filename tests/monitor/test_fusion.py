@@ -56,6 +56,10 @@ def test_classifier_scores_are_log_odds_against_healthy(model):
     a = ClassifierAssessor(model, {})(ctx)
     p = a.notes["probabilities"]
     assert a.scores["inner_race"] == pytest.approx(np.log(p["inner_race"] / p["healthy"]), abs=1e-3)
+    assert a.notes["windows"] == 3  # 2 s record, 1 s windows every 0.5 s (the training default)
+    # The card's training window length is honoured: 2 s windows → the whole record is one window.
+    two = ClassifierAssessor(model, {"data": {"windows": {"window_s": 2.0}}})
+    assert two.window_s == 2.0 and two(ctx).notes["windows"] == 1
     # No cage class in the training data: cage is only ever explained away (a race fault is seen here).
     assert a.scores["cage"] == -3.0
 

@@ -7,7 +7,8 @@ The daemon records every window's diagnosis as JSON on ``plant/<site>/<machine>/
 of:
 
 - ``overall_rms``: RMS of the window's raw samples, from the recorded raw blocks of the window's key
-  (or the diagnosis provenance's ``overall_rms`` when the raw blocks were not recorded);
+  (or the diagnosis provenance's ``overall_rms`` when the raw blocks were not recorded; the daemon's own
+  ``overall_rms`` and ISO ``velocity_rms_mm_s`` message keys when present, `monitor.condition`);
 - ``severity_index``: the enveloped value, Σ fault-line amplitudes / envelope mean (`monitor.diagnosis`);
 - per fault family (bpfo, bpfi, two_bsf, ftf): ``<family>_evidence_db`` (the envelope assessor's family
   evidence, in every window whatever the verdict), and ``<family>_amplitude`` / ``<family>_snr_db`` of the
@@ -18,6 +19,9 @@ of:
 and reports each quantity's first/last/max and its growth (least-squares slope per day and t-statistic,
 `TrendStore.growth`; significant = ≥ 8 points and t > 3), with the first non-ok alert if any. ``--plot``
 draws the trend panels (`monitor.plots.trend_panels`).
+
+``--live`` asks running daemons instead: each bearing's ``plant/<site>/<machine>/<bearing>/trend``
+queryable (`monitor.condition.ConditionMonitor.trend`: the last windows' quantities and their growth).
 """
 from __future__ import annotations
 

@@ -192,7 +192,7 @@ class FaultClassifier(ClassifierMixin, BaseEstimator):
                 raise InputError(f"groups must have shape ({X.shape[0]},), got {groups.shape}")
         self.classes_ = unique_labels(y)
         if self.classes_.size < 2:
-            raise InputError("training data holds a single class")
+            raise InputError("training data holds 1 class: a classifier needs at least 2")
         self.columns_, self.feature_names_in_use_ = self._columns(X.shape[1])
         self.feature_version_ = FEATURE_VERSION
         Xs = X[:, self.columns_]
@@ -299,8 +299,10 @@ class EnsembleClassifier(ClassifierMixin, BaseEstimator):
         return {m.kind: m.predict_proba(X) for m in self.members_}
 
     def predict_proba(self, X) -> np.ndarray:
+        """Mean of the members' calibrated probabilities, shape (n_samples, n_classes)."""
         probs = list(self.member_proba(X).values())
         return np.mean(probs, axis=0)
 
     def predict(self, X) -> np.ndarray:
+        check_is_fitted(self)
         return self.classes_[np.argmax(self.predict_proba(X), axis=1)]

@@ -128,7 +128,7 @@ def run(args: argparse.Namespace) -> int:
         raise InputError("no training data: give --rig N > 0 and/or --data DIR")
     train = concat(parts)
     if len(set(train.y)) < 2:
-        raise InputError("training data holds a single class")
+        raise InputError("training data holds 1 class: a classifier needs at least 2")
     t0 = time.perf_counter()
     model = factory()
     model.fit(train.X, train.y, train.groups, progress=lambda k: progress(f"fit {k} (grid search + calibration)"))

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from sklearn.base import clone
+from sklearn.utils.estimator_checks import parametrize_with_checks
 
 from models.classifiers import KINDS, LABELS, EnsembleClassifier, FaultClassifier, default_features
 from models.training import (
@@ -105,7 +106,7 @@ def test_sklearn_conventions():
 def test_refusals():
     with pytest.raises(InputError, match="unknown classifier kind"):
         FaultClassifier(kind="boosting").fit(np.zeros((8, 2)), np.array(["a", "b"] * 4))
-    with pytest.raises(InputError, match="single class"):
+    with pytest.raises(InputError, match="1 class"):
         FaultClassifier().fit(np.zeros((8, 2)), np.array(["a"] * 8))
     with pytest.raises(InputError, match="feature version"):
         FaultClassifier(features=default_features()).fit(np.zeros((8, 5)), np.array(["a", "b"] * 4))
@@ -141,3 +142,11 @@ def test_metrics_and_windows():
     assert len(windows_of(rec)) == 2  # 2.5 s in 1 s windows, no overlap
     with pytest.raises(InputError, match="label"):
         Recording(x=np.zeros(10), fs=1.0, shaft_hz=1.0, geometry=lookup_bearing("6205"), label="broken", name="r")
+
+
+# scikit-learn's own estimator checks (CONVENTIONS.md): cloning, fitted-state errors, input validation,
+# dtype and shape handling, pickling in memory, ... on the cheap SVM path (no grid: ~1 s each).
+@parametrize_with_checks([FaultClassifier(kind="svm", grid={}),
+                          EnsembleClassifier(kinds=("svm",), grids={"svm": {}})])
+def test_sklearn_estimator_checks(estimator, check):
+    check(estimator)

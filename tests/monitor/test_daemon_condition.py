@@ -276,3 +276,58 @@ def test_bad_operating_states_fail_at_start_up_naming_the_key(tmp_path, states, 
     with pytest.raises(ConfigError, match=r"bearings\.0\.iso20816\.support"):
         cfg(tmp_path, [{"id": "de", "speed": {"source": "fixed", "rpm": 1800},
                         "iso20816": {"group": "group2", "support": "soft"}}])
+
+
+def test_estimated_speed_and_its_confidence_are_published_and_recorded(tmp_path):
+    config = cfg(tmp_path, [{"id": "de", "speed": {"source": "estimated", "rpm": 1800, "rpm_min": 1500, "rpm_max": 2100}}],
+                 channel="cond-speed")
+    key = "plant/site1/pump3/de/accel/x"
+    blocks = []
+    for seq in range(12):
+        t = (np.arange(BLOCK) + seq * BLOCK) / FS
+        x = sum(np.sin(2 * np.pi * k * 31.0 * t) / k for k in range(1, 6)) * 3.0  # shaft comb at 31 Hz
+        blocks.append((key, wire.encode_array(x, FS, T0 + round(seq * BLOCK * 1e9 / FS), seq)))
+    d, diags, bus, status = run(config, blocks, n_windows=5)  # 0.6 s: 5 windows of 0.2 s every 0.1 s
+    for m in diags:
+        sp = m["speed"]
+        assert sp["source"] == "estimated" and not sp["fallback"]
+        # nominal 30 Hz, true 31 Hz: within the tracker's resolution (test_daemon: well under 1 Hz)
+        assert sp["shaft_hz"] == pytest.approx(31.0, abs=0.5)
+        assert 0.0 < sp["confidence"] <= 1.0
+    # the published confidence is the estimator's (mean over its frames) on the window's samples
+    from monitor.dsp.speed import estimate_speed
+
+    first = np.concatenate([wire.decode(p).samples for _, p in blocks[:4]])
+    prof = estimate_speed(first, FS, nominal_hz=30.0, tolerance=5 / 30, frame_s=0.1)  # the daemon's settings
+    assert diags[0]["speed"]["confidence"] == pytest.approx(float(np.mean(prof.confidence)), rel=1e-12)
+    assert diags[0]["speed"]["shaft_hz"] == pytest.approx(prof.mean_hz, rel=1e-12)
+    rec = [json.loads(m.data) for m in RecordingReader(tmp_path / "rec").iter_messages("plant/site1/pump3/de/diagnosis")]
+    assert [m["speed"] for m in rec] == [m["speed"] for m in diags]
+
+
+def test_operating_state_config_fuzz_gives_a_config_or_one_config_error(tmp_path):
+    from hypothesis import HealthCheck, given, settings
+    from hypothesis import strategies as st
+
+    scalar = st.one_of(st.none(), st.booleans(), st.integers(-10, 10 ** 6), st.floats(allow_nan=True),
+                       st.text(max_size=8), st.sampled_from(["part", "overall_rms", "group2", "rigid"]))
+    spec = st.dictionaries(st.sampled_from(["warning", "alarm", "learn", "baseline_windows", "k_warning",
+                                            "k_alarm", "hysteresis", "bogus"]), scalar, max_size=5)
+    state = st.fixed_dictionaries({"name": st.one_of(st.just("s"), scalar)}, optional={
+        "rpm_min": scalar, "rpm_max": scalar,
+        "limits": st.dictionaries(st.sampled_from(list(__import__("monitor.condition").condition.QUANTITIES) + ["x"]),
+                                  st.one_of(spec, scalar), max_size=3)})
+
+    @settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+    @given(st.lists(state, max_size=3), st.one_of(st.none(), st.dictionaries(
+        st.sampled_from(["group", "support", "x"]), scalar, max_size=3)))
+    def check(states, iso):
+        b = {"id": "de", "speed": {"source": "fixed", "rpm": 1800}, "operating_states": states}
+        if iso is not None:
+            b["iso20816"] = iso
+        try:
+            cfg(tmp_path, [b])
+        except ConfigError as exc:
+            assert "\n" not in str(exc) and str(exc).startswith("config: ")
+
+    check()

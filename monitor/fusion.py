@@ -131,8 +131,10 @@ class ClassifierAssessor:
             notes.update(applicable=False, out_of_range=True,
                          reasons=[f"{frac:.0%} of the features lie > {OOR_SIGMA:g} s.d. outside the training data"])
             return Assessment(assessor=self.name, version=self.version, scores={}, notes=notes)
-        proba = self.model.predict_proba(X)
         classes = [str(c) for c in self.model.classes_]
+        members = self.model.member_proba(X) if hasattr(self.model, "member_proba") else None
+        # The ensemble's probabilities are the mean of its members' (computed once: the forest dominates).
+        proba = np.mean(list(members.values()), axis=0) if members else self.model.predict_proba(X)
         v = recording_verdicts(proba, classes, np.array(["record"] * X.shape[0]))["record"]
         p = v["probabilities"]
         floor = math.exp(-MAX_NATS)
@@ -148,11 +150,9 @@ class ClassifierAssessor:
             scores["cage"] = -CAGE_EXPLAINED_NATS
         notes.update(applicable=True, windows=int(X.shape[0]), probabilities=dict(p),
                      predicted=v["predicted"])
-        if hasattr(self.model, "member_proba"):
-            notes["members"] = {
-                kind: {c: round(float(x), 4) for c, x in zip(classes, pm.mean(axis=0))}
-                for kind, pm in self.model.member_proba(X).items()
-            }
+        if members:
+            notes["members"] = {kind: {c: round(float(x), 4) for c, x in zip(classes, pm.mean(axis=0))}
+                                for kind, pm in members.items()}
         return Assessment(assessor=self.name, version=self.version, scores=scores, notes=notes)
 
 

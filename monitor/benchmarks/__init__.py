@@ -9,6 +9,7 @@ from __future__ import annotations
 # Suites in the order they run; each module is imported only when it runs.
 SUITES = [
     "monitor.benchmarks.diagnosis",
+    "monitor.benchmarks.fusion",
     "monitor.benchmarks.rig",
     "monitor.benchmarks.streaming",
 ]

@@ -331,3 +331,39 @@ def test_operating_state_config_fuzz_gives_a_config_or_one_config_error(tmp_path
             assert "\n" not in str(exc) and str(exc).startswith("config: ")
 
     check()
+
+
+def test_one_bearing_changing_speed_moves_between_operating_states(tmp_path):
+    """A tacho at 15 rev/s, then 30 rev/s, the same vibration: the alarm raised in 'part' clears in 'full'."""
+    tacho = "plant/site1/pump3/de/accel/tacho"
+    key = "plant/site1/pump3/de/accel/x"
+    config = cfg(tmp_path, [{"id": "de", "speed": {"source": "tacho", "tacho_key": tacho, "rpm": 1350},
+                             "operating_states": STATES}], channel="cond-tacho",
+                 windows={"length_s": 0.4, "overlap": 0.0})  # 0.4 s: >= 3 tacho pulses at 15 rev/s
+    events = []
+    d = Daemon(config, analyse=healthy_analyse, on_event=lambda k, m: events.append((k, m))).start()
+    try:
+        assert d.wait_ready()
+        for w in range(12):
+            rev_hz = 15.0 if w < 6 else 30.0
+            for i in range(8):  # the window's tacho first (the daemon keeps its last window length)...
+                seq = 8 * w + i
+                n = np.arange(BLOCK) + seq * BLOCK
+                pulses = (np.mod(n / FS * rev_hz, 1.0) < 0.1).astype(float) * 5.0
+                d.handle(tacho, wire.encode_array(pulses, FS, T0 + round(seq * BLOCK * 1e9 / FS), seq))
+            for i in range(8):  # ...then its vibration, and wait for its analysis: speed and window match
+                d.handle(key, sine_block(8 * w + i, 3.0))
+            assert wait_for(lambda: d.counters["windows_analysed"] == w + 1)
+        assert wait_for(lambda: len([1 for k, _ in events if k == "diagnosis"]) == 12)
+    finally:
+        d.stop()
+    diags = [m for k, m in events if k == "diagnosis"]
+    assert [m["operating_state"] for m in diags] == ["part"] * 6 + ["full"] * 6, [m["speed"] for m in diags]
+    # pulse edges quantised to 0.1 ms (fs 10 kHz): the mean speed to well under 1 %
+    assert [m["speed"]["shaft_hz"] for m in diags] == pytest.approx([15.0] * 6 + [30.0] * 6, rel=0.01)
+    assert all(m["speed"]["source"] == "tacho" and m["speed"]["confidence"] == 1.0 for m in diags)
+    alerts = [m for k, m in events if k == "alert"]
+    end_ns = lambda w: T0 + round((w + 1) * 0.4e9)  # noqa: E731
+    assert [(a["fault"], a["state"], a["time_ns"]) for a in alerts] == [
+        ("limit:velocity_rms_mm_s", "alarm", end_ns(2)), ("limit:velocity_rms_mm_s", "ok", end_ns(8))]
+    assert "operating state full" in alerts[1]["reason"]

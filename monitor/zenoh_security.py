@@ -80,8 +80,17 @@ def site_acl(gateways: dict[str, str], readers: Iterable[str], *, prefix: str = 
                          "declare_subscriber", "declare_liveliness_subscriber", "liveliness_query"],
             "key_exprs": [f"{prefix}/{site}/**"],
         })
+        # Interest flowing *to* the gateway (readers' subscriptions and queries, e.g. plant/**/alert or
+        # plant/**/status) is declared with wildcards wider than the site: without this rule the router
+        # withholds those declarations and queries from the gateway, which then has nobody to publish to.
+        iid = f"interest-{site}-{cn}"
+        rules.append({
+            "id": iid, "permission": "allow", "flows": ["egress"],
+            "messages": ["declare_subscriber", "query", "declare_liveliness_subscriber", "liveliness_query"],
+            "key_exprs": [f"{prefix}/**"],
+        })
         subjects.append({"id": sid, "cert_common_names": [cn]})
-        policies.append({"rules": [rid], "subjects": [sid]})
+        policies.append({"rules": [rid, iid], "subjects": [sid]})
     reader_cns = sorted(set(readers))
     if reader_cns:
         # Readers may ask (ingress: subscribe, query) and be told (egress: puts, replies), never write.

@@ -15,11 +15,18 @@ def add_zenoh_flags(p: argparse.ArgumentParser, *, default_connect: bool = True)
     p.add_argument("--listen", action="append", default=None, metavar="ENDPOINT",
                    help="zenoh endpoint to listen on (repeatable)")
     p.add_argument("--mode", choices=["peer", "client"], default="peer", help="zenoh session mode (default peer)")
+    p.add_argument("--tls-ca", metavar="PEM", help="TLS: CA certificate (for tls/ endpoints; docs/operations.md)")
+    p.add_argument("--tls-cert", metavar="PEM", help="TLS: this client's certificate (mutual TLS)")
+    p.add_argument("--tls-key", metavar="PEM", help="TLS: this client's private key")
 
 
 def zenoh_options(args: argparse.Namespace, *, default_connect: bool = True) -> dict:
     connect = args.connect if args.connect is not None else ([DEFAULT_ENDPOINT] if default_connect else [])
-    return {"mode": args.mode, "connect": connect, "listen": args.listen or []}
+    out = {"mode": args.mode, "connect": connect, "listen": args.listen or []}
+    if getattr(args, "tls_ca", None):
+        # Mutual TLS when a certificate is given (a reader behind router-tls.sh), else server auth only.
+        out["tls"] = {"ca": args.tls_ca, "cert": args.tls_cert, "key": args.tls_key, "mutual": bool(args.tls_cert)}
+    return out
 
 
 def print_event(kind: str, msg: dict, *, as_json: bool, file=None) -> None:

@@ -15,6 +15,7 @@ import shlex
 import shutil
 import socket
 import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -167,7 +168,7 @@ def test_tls_gateway_config_talks_to_the_router_of_router_tls_sh(pki, tmp_path):
     with zenoh.open(rcfg):
         with make_transport("zenoh", mode="client", connect=[f"tls/localhost:{port}"], tls=reader_tls) as reader, \
                 make_transport("zenoh", cfg.transport_options()) as gw:
-            reader.subscribe("plant/**")
+            reader.subscribe("plant/**/alert")
             time.sleep(0.3)  # the subscriber's declaration reaches the router
             gw.send("plant/north/pump1/de/alert", b"own site")
             gw.send("plant/south/pump1/de/alert", b"another site: denied by the router")
@@ -178,6 +179,27 @@ def test_tls_gateway_config_talks_to_the_router_of_router_tls_sh(pki, tmp_path):
                     got.append((m.key, m.payload))
             while (m := reader.recv(0.3)) is not None:  # the denied put must not follow
                 got.append((m.key, m.payload))
+            # A reader's wildcard status query reaches the gateway's queryable through the router.
+            gw.declare_queryable("plant/north/gw1/bearing-monitor/status", lambda: b'{"state": "running"}')
+            time.sleep(0.3)
+            assert reader.query("plant/**/bearing-monitor/status", timeout=3.0) == [
+                ("plant/north/gw1/bearing-monitor/status", b'{"state": "running"}')]
+        # The command-line subscriber behind the same router, with the reader's certificate.
+        alerts = subprocess.Popen(
+            [sys.executable, "-c", "import sys; from monitor.cli import main; sys.exit(main(sys.argv[1:]))",
+             "alerts", "--json", "--count", "1", "--duration", "20", "--mode", "client",
+             "--connect", f"tls/localhost:{port}", "--tls-ca", str(pki / "ca.pem"),
+             "--tls-cert", str(pki / "control-room.pem"), "--tls-key", str(pki / "control-room.key")],
+            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=CONFIGS.parents[1])
+        with make_transport("zenoh", cfg.transport_options()) as gw:
+            deadline = time.monotonic() + 20
+            while alerts.poll() is None and time.monotonic() < deadline:
+                gw.send("plant/north/pump1/de/alert", json.dumps(
+                    {"bearing": "de", "machine": "pump1", "site": "north", "state": "alarm", "fault": "outer_race"}).encode())
+                time.sleep(0.2)  # until the subscriber has declared itself and got one
+        out, err = alerts.communicate(timeout=20)
+        assert alerts.returncode == 0 and out, err
+        assert json.loads(out.splitlines()[0])["fault"] == "outer_race"
         # Without a client certificate the same router refuses the session at open.
         with pytest.raises(Exception, match="cannot open"):
             make_transport("zenoh", mode="client", connect=[f"tls/localhost:{port}"],

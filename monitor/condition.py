@@ -21,8 +21,9 @@ persistence and hysteresis of the alert policy (``raise_windows`` consecutive wi
 ``limit:<quantity>``. Outside every operating state, and in a window the diagnosis calls ``unknown``
 (flat/clipped sensor), nothing is judged: no vote.
 
-Trends: a bounded `monitor.trends.TrendStore` per bearing (its first axis), answered on
-``plant/<site>/<machine>/<bearing>/trend``.
+Trends: a bounded `monitor.trends.TrendStore` per bearing (its first axis, the last `TREND_POINTS`
+windows), answered on ``plant/<site>/<machine>/<bearing>/trend`` with the last `TREND_ANSWER_POINTS` of each
+quantity and its growth over all kept points.
 """
 from __future__ import annotations
 
@@ -51,6 +52,9 @@ Quantity = Literal["overall_rms", "velocity_rms_mm_s", "severity_index", "fault_
 _FAMILY_OF_FAULT = {"outer_race": "bpfo", "inner_race": "bpfi", "ball": "two_bsf"}
 LIMIT_FAULT_PREFIX = "limit:"
 TREND_POINTS = 1000  # per bearing: ~8 min of 1 s windows at 50 % overlap; the recording keeps the rest
+# Points per quantity in a trend answer (growth uses all kept points): ~55 kB of JSON per bearing instead
+# of ~280 kB, built in ~7 ms on zenoh's thread; 6 significant digits are far below the window-to-window noise.
+TREND_ANSWER_POINTS = 250
 _RANK = {"ok": 0, "warning": 1, "alarm": 2}
 _STATES = ("ok", "warning", "alarm")
 
@@ -364,10 +368,11 @@ class ConditionMonitor:
         for q in self.trends.quantities(bearing_path):
             t, v = self.trends.series(bearing_path, q)
             g = self.trends.growth(bearing_path, q)
-            out[q] = {"t_ns": [int(x) for x in t], "values": [float(x) for x in v],
+            t, v = t[-TREND_ANSWER_POINTS:], v[-TREND_ANSWER_POINTS:]
+            out[q] = {"t_ns": [int(x) for x in t], "values": [float(f"{x:.6g}") for x in v], "kept_points": int(g.points) if g else int(v.size),
                       "growth": None if g is None else {
                           "points": g.points, "slope_per_day": g.slope_per_day,
                           "relative_per_day": g.relative_per_day if math.isfinite(g.relative_per_day) else None,
                           "t_stat": g.t_stat if math.isfinite(g.t_stat) else None, "significant": g.significant}}
         return {"bearing": bc.bearing.id, "machine": bc.bearing.machine, "site": self.site,
-                "max_points": self.trends.max_points, "quantities": out}
+                "max_points": self.trends.max_points, "answer_points": TREND_ANSWER_POINTS, "quantities": out}

@@ -24,6 +24,9 @@ so the fused probability is reported with the evidence of each part, and two gua
   (`ClassifierAssessor.out_of_range`); if the parts that remain are not decisive (top probability below
   `DECISIVE_P`), the verdict is ``unknown`` with that reason.
 
+For an ``unknown`` from these guards, ``confidence`` is 1 − the top fused probability (how likely the
+fused top label would have been wrong) and ``probabilities`` keep the fused distribution.
+
 The result's ``model_versions`` name every part used (the classifier by its card's SHA-256 prefix and
 feature version), ``provenance["assessor_notes"]`` keep each part's evidence and probabilities.
 """

@@ -281,15 +281,11 @@ class Recorder:
         self._retry_at = time.monotonic() + self.retry_s
 
     def _try_resume(self) -> bool:
-        """Open a new segment if the retry time has come; True if recording again."""
+        """Open a new segment if the retry time has come; True if recording again (the abandoned segment
+        is salvaged afterwards by the flusher)."""
         if time.monotonic() < self._retry_at:
             return False
         try:
-            for part in list(self._broken):
-                if part.exists():
-                    res = salvage(part)
-                    self.stats.salvaged.append(str(res.output))
-                self._broken.remove(part)
             self._enforce_retention()
             self._open_segment()
         except OSError as exc:
@@ -353,6 +349,22 @@ class Recorder:
                         self._rotate_if_due()
                 except OSError as exc:
                     self._degrade(exc)
+                part = self._broken.pop(0) if self._broken and self._segment is not None else None
+            if part is not None:
+                self._salvage_broken(part)
+
+    def _salvage_broken(self, part: Path) -> None:
+        """Finish a segment abandoned by a write failure, on the flusher thread and outside the lock (a big
+        segment takes a while: writes must not wait for it)."""
+        try:
+            res = salvage(part) if part.exists() else None
+        except OSError:
+            with self._lock:
+                self._broken.append(part)  # still no room for the copy: later
+            return
+        if res is not None:
+            with self._lock:
+                self.stats.salvaged.append(str(res.output))
 
     @property
     def current_path(self) -> Path | None:

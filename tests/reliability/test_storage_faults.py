@@ -107,6 +107,7 @@ def test_disk_full_while_recording_degrades_keeps_alerting_and_resumes(tmp_path,
             feed(tx, range(80, 120))  # 2 s more
             assert wait_for(lambda: d.status()["blocks_in"] == 120, 5)  # each one handed to the recorder
             d.drain(10)
+            assert wait_for(lambda: d.status()["recording"]["salvaged"], 5)  # on the flusher, after resuming
             after = d.status()
     finally:
         d.stop()

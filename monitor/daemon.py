@@ -49,18 +49,22 @@ _STOP = object()
 
 
 def default_analyse(samples, fs, geometry, shaft_hz, *, provenance=None):
-    """The analysis of DESIGN.md: `monitor.diagnosis.diagnose_signal` (imported on first use)."""
-    from monitor.diagnosis import diagnose_signal
+    """The analysis of DESIGN.md: the fused diagnosis of `monitor.pipeline` (envelope + RSM + classifiers);
+    the channel's units travel in ``provenance["units"]``."""
+    from monitor.pipeline import analyse_window
 
-    return diagnose_signal(samples, fs, geometry, shaft_hz, provenance=provenance)
+    units = (provenance or {}).get("units", "m/s^2")
+    return analyse_window(samples, fs, geometry, shaft_hz, units=units, provenance=provenance)
 
 
 def _warm_worker() -> int:
-    """Run in each analysis process at start-up: import the analysis so the first window is not slow."""
+    """Run in each analysis process at start-up: load the analysis and its models so the first window is
+    not the slow one."""
     import os
 
-    import monitor.diagnosis  # noqa: F401
+    from monitor.pipeline import warm_up
 
+    warm_up()
     return os.getpid()
 
 
@@ -246,6 +250,8 @@ class Daemon:
             # Start every worker now (fail fast, and keep start-up cost out of the first windows' latency).
             for f in [self._pool.submit(_warm_worker) for _ in range(cfg.limits.analysis_processes)]:
                 f.result(timeout=60)
+        elif self.analyse is default_analyse:
+            _warm_worker()  # the models load now, not on the first window
         self._threads.append(threading.Thread(target=self._ingest_loop, name="ingest", daemon=True))
         workers = max(cfg.limits.analysis_workers, cfg.limits.analysis_processes)
         self._workers = workers
@@ -616,7 +622,7 @@ class Daemon:
         shaft_hz = self.shaft_hz(w)
         if shaft_hz is None:
             raise BearingMonitorError(f"{w.key}: no shaft speed yet")
-        prov = {"key": w.key, "window_start_ns": w.t0_ns, "window_end_ns": w.t_end_ns}
+        prov = {"key": w.key, "window_start_ns": w.t0_ns, "window_end_ns": w.t_end_ns, "units": b.units}
         if self._pool is not None:
             d = self._pool.submit(self.analyse, w.samples, w.fs, b.bearing_geometry, shaft_hz, provenance=prov).result()
         else:

@@ -36,7 +36,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Any, Literal, Sequence
+from typing import Any, Callable, Literal, Sequence
 
 import numpy as np
 from scipy import fft as sfft
@@ -411,7 +411,8 @@ def diagnose_auto(x: np.ndarray, fs: float, geometry: BearingGeometry, shaft_hz:
                   profile: SpeedProfile | None = None, tolerance: float = 0.02, search: float = 0.5,
                   min_confidence: float = 0.7, reference: Reference = "shaft", method: Method = "envelope",
                   config: DiagnosisConfig | None = None,
-                  assessors: Sequence[Assessor] = (), provenance: dict[str, Any] | None = None) -> Diagnosis:
+                  assessors: Sequence[Assessor] = (), provenance: dict[str, Any] | None = None,
+                  constant_path: Callable[..., Diagnosis] | None = None) -> Diagnosis:
     """Diagnose one record, in the order domain if its speed varies by more than ``tolerance``.
 
     The speed comes from ``tacho`` (or ``profile``) if given, else from a tacholess ridge searched within
@@ -420,6 +421,8 @@ def diagnose_auto(x: np.ndarray, fs: float, geometry: BearingGeometry, shaft_hz:
     speed verdict at the given speed is the safer one, and the provenance says why it was kept). Otherwise
     `monitor.diagnosis.diagnose_signal` runs exactly as it would without this function, at ``shaft_hz``
     (or the tacho's mean speed when no speed is given); ``provenance["speed_check"]`` records the check.
+    ``constant_path(x, fs, geometry, shaft_hz, provenance=...)`` replaces `diagnose_signal` there (the CLI
+    passes the fused analysis of `monitor.pipeline`; its models know constant-speed records only).
     """
     x = np.asarray(x, dtype=float)
     prov = dict(provenance or {})
@@ -453,6 +456,9 @@ def diagnose_auto(x: np.ndarray, fs: float, geometry: BearingGeometry, shaft_hz:
                             provenance=prov, shaft_hz_given=shaft_hz)
         return d.model_copy(update={"provenance": {**d.provenance, "speed_check": check}})
     hz = shaft_hz if shaft_hz is not None else speed.mean_hz
-    d = diagnose_signal(x, fs, geometry, hz, config=config, assessors=assessors, provenance=prov)
+    if constant_path is not None:
+        d = constant_path(x, fs, geometry, hz, provenance=prov)
+    else:
+        d = diagnose_signal(x, fs, geometry, hz, config=config, assessors=assessors, provenance=prov)
     return d.model_copy(update={"provenance": {**d.provenance, "speed_check": check,
                                                "overall_rms": float(np.sqrt(np.mean((x - x.mean()) ** 2)))}})

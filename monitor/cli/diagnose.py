@@ -27,6 +27,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     from monitor.cli.freqs import resolve_geometry, shaft_hz_from
     from monitor.order_diagnosis import diagnose_auto
+    from monitor.pipeline import analyse_window
     from monitor.readers import read_recording
     from simulator import InputError
 
@@ -37,6 +38,7 @@ def run(args: argparse.Namespace) -> int:
         resolve_geometry(None, named) if "=" in named else resolve_geometry(named, None))
     tacho = read_recording(args.path, args.tacho, args.fs) if args.tacho is not None else None
     rpm, shaft_hz = args.rpm, args.shaft_hz
+    units = rec.metadata.get("units", "m/s^2")
     if rpm is None and shaft_hz is None:
         if rec.rpm is None and tacho is None:
             raise InputError(f"{args.path}: the file does not give the shaft speed; give --rpm or --shaft-hz")
@@ -46,7 +48,8 @@ def run(args: argparse.Namespace) -> int:
     d = diagnose_auto(rec.samples, rec.fs, geometry,
                       shaft_hz_from(rpm, shaft_hz) if (rpm, shaft_hz) != (None, None) else None,
                       tacho=None if tacho is None else tacho.samples, tacho_fs=None if tacho is None else tacho.fs,
-                      pulses_per_rev=args.ppr, provenance={"source": rec.source, "channel": rec.channel})
+                      pulses_per_rev=args.ppr, provenance={"source": rec.source, "channel": rec.channel},
+                      constant_path=lambda *a, **kw: analyse_window(*a, units=units, **kw))
     if d.fault == "unknown":
         # A flat or clipped sensor is a problem with the input, not a verdict on the bearing.
         raise InputError(f"{args.path} [{rec.channel}]: {d.reason}")

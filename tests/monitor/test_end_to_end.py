@@ -231,10 +231,9 @@ def test_zenoh_alarm_reaches_a_separate_subscriber(zenoh_run):
     assert {"bearing", "fault", "severity", "state", "time"} <= alarm.keys()
 
 
-@pytest.mark.xfail(strict=True, reason="the healthy virtual rig shows its varying-compliance lines at "
-                   "Nb*FTF = BPFO and the envelope diagnosis calls them outer_race (needs an amplitude/RSM "
-                   "or baseline check in monitor.diagnosis)")
 def test_zenoh_no_alert_for_the_healthy_bearing(zenoh_run):
+    # The healthy rig's varying-compliance lines sit at Nb*FTF = BPFO: the envelope alone calls them
+    # outer_race; the fused verdict (response-surface residuals, classifiers) must not alarm.
     assert [a for a in zenoh_run["alerts"] if a["bearing"] == "healthy"] == []
 
 

@@ -282,10 +282,14 @@ def rig_design(n_cases: int, *, seed: int = 0, bearings: Sequence[str] = DESIGN_
     radial load                   20–1000 N (log)                        a light to a loaded rotor
     radial clearance              0–20 µm                                C2 to C3 deep-groove clearances
     damping                       500–3000 N·s/m (log)                   around the calibrated 1000
+    unbalance m_e                 3e-6–3e-3 kg·m (log)                   rotating load: modulates the load
+                                                                         zone at fr, so race faults get the
+                                                                         ±fr sidebands real machines show
     defect width                  0.3–2× the paper's (log)               0.007–0.021 in CWRU spalls ≈ 0.2–0.5 mm
     defect depth (bump height)    0.05–3× the calibrated default (log)   shallow to deep
     defect shape                  bump or pit (equal odds)               the paper's and a physical spall
-    secondary defect              ``secondary_fraction`` of faulty       another kind at ≤ 0.3× the depth
+    secondary defect              ``secondary_fraction`` of faulty       a bump of another kind at 3–30 % of
+                                  bumps                                  the primary's relative height
     sensor resonance              1.5–5.5 kHz (log)                      housing modes below 6 kHz (ANALYSIS_FS)
     resonance damping ratio       1–8 % (log)
     sensor gain                   0.1–10 (log)                           units and gains differ by machine
@@ -318,17 +322,27 @@ def rig_design(n_cases: int, *, seed: int = 0, bearings: Sequence[str] = DESIGN_
         params = RigParameters(
             bearing=g, load_n=_log_uniform(rng, 20.0, 1000.0), clearance_m=float(rng.uniform(0.0, 20e-6)),
             damping_ns_per_m=_log_uniform(rng, 500.0, 3000.0), sensor=sensor,
+            unbalance_kgm=_log_uniform(rng, 3e-6, 3e-3),
         )
         ref_kind = kind or kinds[1 + int(rng.integers(3))]
         primary = _random_defect(rng, ref_kind, g, 1.0)
         reference = [primary]
         factors = {"bearing": g.name, "rpm": rpm, "load_n": params.load_n, "clearance_m": params.clearance_m,
+                   "unbalance_kgm": params.unbalance_kgm,
                    "resonance_hz": sensor.resonance_hz, "gain": gain,
                    "reference_defect": ref_kind, "depth_m": primary.depth, "width_m": primary.width,
                    "shape": primary.shape}
-        if kind is not None and rng.uniform() < secondary_fraction:
+        if kind is not None and primary.shape == "bump" and rng.uniform() < secondary_fraction:
+            # A secondary bump of another kind, its height relative to that kind's calibrated default
+            # at 3–30 % of the primary's: the default heights give comparable lines per kind, so the
+            # secondary is the weaker defect and the label stays the primary's. (Pits are left out of
+            # combinations: their strength follows the width the ball drops over, not the depth.)
             other = [k for k in ("outer", "inner", "ball") if k != kind][int(rng.integers(2))]
-            reference.append(_random_defect(rng, other, g, 0.3 * rng.uniform(0.1, 1.0)))
+            rel = primary.depth / DEFAULT_BUMP_M[kind] * 0.3 * rng.uniform(0.1, 1.0)
+            reference.append(Defect(kind=other, width_m=DEFAULT_WIDTH_M[other] * _log_uniform(rng, 0.3, 1.0)
+                                    if other != "ball" else min(DEFAULT_WIDTH_M["ball"], 0.2 * g.ball_diameter),
+                                    depth_m=DEFAULT_BUMP_M[other] * rel, shape="bump",
+                                    ball_index=int(rng.integers(g.balls)) if other == "ball" else 0))
             factors["secondary"] = other
         fbr = float(rng.uniform(*fault_to_background_db))
         factors["fault_to_background_db"] = fbr

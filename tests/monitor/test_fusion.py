@@ -132,3 +132,22 @@ def test_parts_are_checked(model):
         fused_diagnosis(rec.x, rec.fs, rec.geometry, rec.shaft_hz, parts=("envelope", "tea-leaves"))
     d = fused_diagnosis(rec.x, rec.fs, rec.geometry, rec.shaft_hz, parts=("envelope",))
     assert set(d.provenance["fusion"]["part_probabilities"]) == {"envelope"}
+
+
+def test_shipped_artifacts_by_default_on_a_bundled_sample():
+    # Smoke test of the shipped defaults (classifier artifact + RSM bundle) on a bundled CWRU excerpt
+    # (Case Western Reserve University Bearing Data Center). Not a generalisation test: the shipped
+    # classifier was trained on the full CWRU files; docs/classifiers.md has the held-out figures.
+    from pathlib import Path
+
+    from monitor.readers import read_recording
+    from simulator.geometry import lookup_bearing
+
+    path = Path(__file__).resolve().parents[2] / "monitor" / "samples" / "cwru_ir007_1hp.npz"
+    rec = read_recording(path)
+    d = fused_diagnosis(rec.samples, rec.fs, lookup_bearing("6205"), rec.rpm / 60.0)
+    assert d.fault == "inner_race"
+    assert {"envelope", "rsm", "classifier"} <= set(d.model_versions)
+    assert d.model_versions["classifier"].endswith("/features-2")
+    # The RSM surfaces are for the paper's bearing: on a 6205 the RSM abstains and says why.
+    assert d.provenance["assessor_notes"]["rsm"]["applicable"] is False

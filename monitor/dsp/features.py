@@ -121,9 +121,10 @@ class FeatureVector:
 def to_analysis_rate(x: np.ndarray, fs: float) -> np.ndarray:
     """Resample ``x`` (shape (n,)) from ``fs`` to `ANALYSIS_FS`; returns shape (≈ n·ANALYSIS_FS/fs,).
 
-    Polyphase resampling by the rational ratio ANALYSIS_FS/fs (`scipy.signal.resample_poly`, Kaiser
-    window β = 5: its anti-alias filter is −3 dB at ~0.95 of the new Nyquist frequency). ``fs`` below
-    the analysis rate raises `InputError` (upsampling adds no information and fakes the top octaves).
+    Polyphase resampling by the rational ratio ANALYSIS_FS/fs (`scipy.signal.resample_poly`: a
+    Kaiser-windowed (β = 5) FIR anti-alias low-pass with its cut-off at the new Nyquist frequency).
+    ``fs`` below the analysis rate raises `InputError` (upsampling adds no information and fakes the top
+    octaves).
     """
     if fs < ANALYSIS_FS * (1 - 1e-9):
         raise InputError(

@@ -130,6 +130,9 @@ class ClassifierAssessor:
                               notes={"applicable": False, "reasons": [str(exc)]})
         oor, frac = self.out_of_range(X)
         notes["out_of_range_fraction"] = round(frac, 3)
+        # Features of a window shorter than the training one have a coarser resolution than the model saw.
+        notes["window_s"] = round(w_s, 3)
+        notes["window_s_trained"] = want
         if oor:
             notes.update(applicable=False, out_of_range=True,
                          reasons=[f"{frac:.0%} of the features lie > {OOR_SIGMA:g} s.d. outside the training data"])

@@ -16,6 +16,8 @@
   third process (the alert of a window takes the same path one state-machine step later).
 - ``replay_realtime_factor``: `bearing-monitor replay` code path (MCAP reader → daemon → full diagnosis,
   1 s windows, 50 % overlap) on 60 s of one 25.6 kHz rig channel: signal seconds per wall second.
+- ``*_envelope_only``: the same two with the analysis reduced to the envelope part of the pipeline, so that
+  one run shows what the response surface and the classifiers cost on the way to an alert.
 """
 from __future__ import annotations
 
@@ -197,7 +199,14 @@ def _ingest_live(progress) -> dict[str, float]:
             "ingest_64ch_windows_dropped": float(s["counters"]["windows_dropped"])}
 
 
-def _latency(progress) -> float:
+def _envelope_only(samples, fs, geometry, shaft_hz, *, provenance=None):
+    """The envelope part of the pipeline alone (module-level: worker processes must import it)."""
+    from monitor.pipeline import analyse_window
+
+    return analyse_window(samples, fs, geometry, shaft_hz, parts=("envelope",), provenance=provenance)
+
+
+def _latency(progress, analyse=None, label="fused") -> float:
     import numpy as np
 
     from monitor.config import load_config
@@ -212,7 +221,7 @@ def _latency(progress) -> float:
                           "speed": {"source": "fixed", "rpm": 1800}} for c in range(channels)],
             "windows": {"length_s": 1.0, "overlap": 0.0},
             "limits": {"analysis_processes": 2}, "recording": {"directory": tmp}}, environ={})
-        d = Daemon(cfg).start()
+        d = Daemon(cfg, analyse=analyse).start()
         d.wait_ready()
         expect = channels * (seconds - 1)
         sub = subprocess.Popen([sys.executable, "-c", _SUBSCRIBER, ep, str(expect)], stdout=subprocess.PIPE, text=True)
@@ -224,12 +233,12 @@ def _latency(progress) -> float:
         d.stop()
     lat = np.array(json.loads(out.strip().splitlines()[-1]))
     p99 = float(np.percentile(lat, 99)) if lat.size else float("nan")
-    progress(f"latency: {lat.size} windows of {channels} channels, p50 {np.median(lat):.1f} ms, p99 {p99:.1f} ms, "
+    progress(f"latency ({label}): {lat.size} windows of {channels} channels, p50 {np.median(lat):.1f} ms, p99 {p99:.1f} ms, "
              f"windows dropped {d.counters['windows_dropped']}")
     return p99
 
 
-def _replay(progress) -> float:
+def _replay(progress, analyse=None, label="fused") -> float:
     from monitor import wire
     from monitor.cli.replay import replay_config
     from monitor.config import load_config
@@ -250,7 +259,7 @@ def _replay(progress) -> float:
                 b = rig.read(2560)
                 rec.write_raw("plant/bench/m/b/accel/x", wire.encode_array(b.accel_ms2[:, 0], fs, 10**18 + s * 10**8, s))
         cfg = load_config(data=replay_config(tmp, "max"), environ={})
-        d = Daemon(cfg, backpressure=True)
+        d = Daemon(cfg, backpressure=True, analyse=analyse)
         t = time.perf_counter()
         d.start()
         d.finished.wait(120)
@@ -258,7 +267,7 @@ def _replay(progress) -> float:
         dt = time.perf_counter() - t
         d.stop()
     factor = seconds / dt
-    progress(f"replay: {seconds} s of one 25.6 kHz channel, {d.counters['windows_analysed']} windows in {dt:.2f} s "
+    progress(f"replay ({label}): {seconds} s of one 25.6 kHz channel, {d.counters['windows_analysed']} windows in {dt:.2f} s "
              f"({factor:.0f}x real time)")
     return factor
 
@@ -276,4 +285,7 @@ def run(progress) -> dict[str, float]:
     out.update(_ingest_live(progress))
     out["alert_latency_p99_ms"] = _latency(progress)
     out["replay_realtime_factor"] = _replay(progress)
+    # The same two with the envelope part alone, in the same run: what the models cost.
+    out["alert_latency_p99_ms_envelope_only"] = _latency(progress, _envelope_only, "envelope only")
+    out["replay_realtime_factor_envelope_only"] = _replay(progress, _envelope_only, "envelope only")
     return out

@@ -369,3 +369,48 @@ def read_mcap(path: Path, channel: str | int | None, fs: float | None) -> Record
     return Recording(block.samples, float(fs or block.fs), name, tuple(names), rpm,
                      metadata={"format": "mcap", "topic": info["topic"], "blocks": info["blocks"],
                                "sequence_gaps": info["sequence_gaps"], **extra})
+
+
+# Labels of a data set's manifest.csv (CWRU's normal/inner/outer/ball) → the project's fault labels.
+MANIFEST_LABELS = {"normal": "healthy", "healthy": "healthy", "inner": "inner_race", "inner_race": "inner_race",
+                   "outer": "outer_race", "outer_race": "outer_race", "ball": "ball", "cage": "cage"}
+
+
+@dataclass(frozen=True)
+class ManifestEntry:
+    """One row of a manifest: the file, how to read it, its speed and its label (scoring only)."""
+
+    path: Path
+    channel: str | None
+    fs: float
+    rpm: float
+    label: str
+    row: dict[str, str]
+
+
+def read_manifest(root: str | Path) -> list[ManifestEntry]:
+    """The rows of ``root/manifest.csv`` (columns file, fs_hz, rpm, label; optional channel_var).
+
+    Used by `validate`, `train` and `evaluate`: the label is for scoring and training, never for the
+    analysis of the file.
+    """
+    root = Path(root)
+    manifest = root / "manifest.csv"
+    if not manifest.is_file():
+        raise InputError(f"{manifest}: no manifest.csv in {root}")
+    with manifest.open(newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    missing = {"file", "fs_hz", "rpm", "label"} - set(rows[0] if rows else {})
+    if missing:
+        raise InputError(f"{manifest}: missing columns {sorted(missing)}")
+    out = []
+    for row in rows:
+        label = MANIFEST_LABELS.get(row["label"].strip().lower())
+        if label is None:
+            raise InputError(f"{manifest}: unknown label {row['label']!r} for {row['file']}")
+        try:
+            fs, rpm = float(row["fs_hz"]), float(row["rpm"])
+        except ValueError:
+            raise InputError(f"{manifest}: fs_hz/rpm of {row['file']} are not numbers") from None
+        out.append(ManifestEntry(root / row["file"], row.get("channel_var") or None, fs, rpm, label, dict(row)))
+    return out

@@ -12,7 +12,6 @@ Progress goes to stderr.
 from __future__ import annotations
 
 import argparse
-import csv
 import sys
 import time
 from pathlib import Path
@@ -20,10 +19,6 @@ from pathlib import Path
 from monitor.cli._output import print_json
 
 #: Manifest labels → diagnosis labels.
-MANIFEST_LABELS = {"normal": "healthy", "healthy": "healthy", "inner": "inner_race", "inner_race": "inner_race",
-                   "outer": "outer_race", "outer_race": "outer_race", "ball": "ball"}
-
-
 def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("train", help="train the fault classifiers and write a safe artifact with a model card")
     add_data_arguments(p)
@@ -58,28 +53,18 @@ def progress(msg: str) -> None:
 def load_manifest(root: Path, bearing: str, *, prog=progress) -> list:
     """The recordings of ``root/manifest.csv`` as `models.training.Recording` (one per file, group = file)."""
     from models.training import Recording
-    from monitor.readers import read_recording
-    from simulator import InputError, lookup_bearing
+    from monitor.readers import read_manifest, read_recording
+    from simulator import lookup_bearing
 
-    manifest = root / "manifest.csv"
-    if not manifest.is_file():
-        raise InputError(f"{manifest}: no manifest.csv in {root}")
-    with manifest.open(newline="") as fh:
-        rows = list(csv.DictReader(fh))
-    missing = {"file", "fs_hz", "rpm", "label"} - set(rows[0] if rows else {})
-    if missing:
-        raise InputError(f"{manifest}: missing columns {sorted(missing)}")
     geometry = lookup_bearing(bearing)
+    entries = read_manifest(root)
     out = []
-    for i, row in enumerate(rows, 1):
-        label = MANIFEST_LABELS.get(row["label"].strip().lower())
-        if label is None:
-            raise InputError(f"{manifest}: unknown label {row['label']!r} for {row['file']}")
-        prog(f"read {i}/{len(rows)} {row['file']}")
-        rec = read_recording(root / row["file"], row.get("channel_var") or None, float(row["fs_hz"]))
-        out.append(Recording(x=rec.samples, fs=rec.fs, shaft_hz=float(row["rpm"]) / 60.0, geometry=geometry,
-                             label=label, name=row["file"], source=root.name,
-                             condition={k: v for k, v in row.items() if k not in ("sha256",)}))
+    for i, e in enumerate(entries, 1):
+        prog(f"read {i}/{len(entries)} {e.path.name}")
+        rec = read_recording(e.path, e.channel, e.fs)
+        out.append(Recording(x=rec.samples, fs=rec.fs, shaft_hz=e.rpm / 60.0, geometry=geometry,
+                             label=e.label, name=e.path.name, source=Path(root).name,
+                             condition={k: v for k, v in e.row.items() if k not in ("sha256",)}))
     return out
 
 

@@ -11,15 +11,10 @@ without being required. The exit status is 1 if a required file is wrong.
 from __future__ import annotations
 
 import argparse
-import csv
 import sys
 from pathlib import Path
 
 from monitor.cli._output import print_json, table
-
-LABELS = {"normal": "healthy", "healthy": "healthy", "inner": "inner_race", "inner_race": "inner_race",
-          "outer": "outer_race", "outer_race": "outer_race", "ball": "ball", "cage": "cage"}
-
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("validate", help="diagnose every file of DATA_DIR/manifest.csv and score the verdicts")
@@ -40,35 +35,25 @@ def required(label: str, fault_size_in: str) -> bool:
 
 def run(args: argparse.Namespace) -> int:
     from monitor.diagnosis import diagnose_signal
-    from monitor.readers import read_recording
-    from simulator import InputError, lookup_bearing
+    from monitor.readers import read_manifest, read_recording
+    from simulator import lookup_bearing
 
-    root = Path(args.data_dir)
-    manifest = root / "manifest.csv"
-    if not manifest.is_file():
-        raise InputError(f"{manifest}: no manifest.csv in {root}")
-    with manifest.open(newline="") as fh:
-        rows = list(csv.DictReader(fh))
-    missing = {"file", "fs_hz", "rpm", "label"} - set(rows[0] if rows else {})
-    if missing:
-        raise InputError(f"{manifest}: missing columns {sorted(missing)}")
     geometry = lookup_bearing(args.bearing)
+    entries = read_manifest(args.data_dir)
     results = []
-    for i, row in enumerate(rows, 1):
-        label = LABELS.get(row["label"].strip().lower())
-        if label is None:
-            raise InputError(f"{manifest}: unknown label {row['label']!r} for {row['file']}")
-        print(f"[validate] {i}/{len(rows)} {row['file']}", file=sys.stderr, flush=True)
-        rec = read_recording(root / row["file"], row.get("channel_var") or None, float(row["fs_hz"]))
-        d = diagnose_signal(rec.samples, rec.fs, geometry, float(row["rpm"]) / 60.0,
+    for i, e in enumerate(entries, 1):
+        label = e.label
+        print(f"[validate] {i}/{len(entries)} {e.path.name}", file=sys.stderr, flush=True)
+        rec = read_recording(e.path, e.channel, e.fs)
+        d = diagnose_signal(rec.samples, rec.fs, geometry, e.rpm / 60.0,
                             provenance={"source": rec.source, "channel": rec.channel})
         top = d.evidence[0] if d.evidence else None
         results.append({
-            "file": row["file"], "label": label, "verdict": d.fault, "confidence": round(d.confidence, 3),
+            "file": e.path.name, "label": label, "verdict": d.fault, "confidence": round(d.confidence, 3),
             "deciding_line": f"{top.name} {top.found_hz:.1f} Hz {top.snr_db:.1f} dB" if top else
             "none above the floor" + (f" (strongest {d.provenance['strongest_line']})"
                                       if "strongest_line" in d.provenance else ""),
-            "correct": d.fault == label, "required": required(label, row.get("fault_size_in", "")),
+            "correct": d.fault == label, "required": required(label, e.row.get("fault_size_in", "")),
         })
     n_ok = sum(r["correct"] for r in results)
     req = [r for r in results if r["required"]]

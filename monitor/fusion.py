@@ -219,6 +219,12 @@ def fused_diagnosis(
                  f") and the other parts are not decisive ({d.fault} at {d.confidence:.2f})"
     update: dict[str, Any] = {"provenance": {**d.provenance, "fusion": {
         "parts": list(parts), "part_probabilities": per_part, "disagree_p": DISAGREE_P, "decisive_p": DECISIVE_P}}}
+    env = per_part.get("envelope")
+    if reason is None and env and max(env, key=env.get) != d.fault:
+        # The envelope's own words describe its own verdict: say who overruled it, and with what.
+        others = ", ".join(f"{n} {max(p, key=p.get)} ({max(p.values()):.2f})" for n, p in per_part.items() if n != "envelope")
+        update["reason"] = (f"{d.fault} by the summed evidence of the parts, although the envelope alone says "
+                            f"{max(env, key=env.get)} ({max(env.values()):.2f}); the others: {others}")
     if reason is not None:
         update.update(fault="unknown", confidence=1.0 - max(d.probabilities.values()) if d.probabilities else 0.0,
                       reason=reason, severity="unknown")

@@ -65,6 +65,18 @@ def summary(d, header: str) -> str:
     lines = [header, f"verdict: {d.fault} (confidence {d.confidence:.2f}, severity {d.severity})",
              f"shaft {d.shaft_hz:.4g} Hz (given {d.shaft_hz_given:.4g} Hz); demodulated "
              f"{d.band_hz[0]:.0f}-{d.band_hz[1]:.0f} Hz", d.reason]
+    parts = (d.provenance.get("fusion") or {}).get("part_probabilities") or {}
+    if parts:
+        said = []
+        for name, p in parts.items():
+            top = max(p, key=p.get)
+            extra = ""
+            chi2 = (d.provenance.get("assessor_notes", {}).get(name) or {}).get("chi2")
+            if name == "rsm" and chi2:
+                runner = min((h for h in chi2 if h != top), key=chi2.get, default=None)
+                extra = f", chi2 {chi2[top]:.3g} vs {runner} {chi2[runner]:.3g}" if runner else ""
+            said.append(f"{name} {top} {p[top]:.2f}{extra}")
+        lines.append("parts: " + "; ".join(said))
     if d.evidence:
         rows = [(e.name, round(e.expected_hz, 2), round(e.found_hz, 2), f"{e.snr_db:.1f}", f"{e.amplitude:.3g}")
                 for e in d.evidence[:10]]

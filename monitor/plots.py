@@ -212,10 +212,15 @@ def kurtogram(kg, fs: float, *, title: str = ""):
     return fig, ax
 
 
-def trend(times_s: np.ndarray, series: dict[str, np.ndarray], *, title: str = "Trend", ylabel: str = ""):
+def trend(times_s: np.ndarray, series: dict[str, np.ndarray], *, title: str = "Trend", ylabel: str = "",
+          ylim: tuple[float, float] | None = None):
     fig, ax = figure(9.0, 2.8)
     for i, (name, v) in enumerate(series.items()):
         ax.plot(times_s, v, marker=".", ms=3, lw=0.8, label=name, color=f"C{i}")
+    # Plain tick labels: an offset like "1e-10 + 9.99999999e-1" helps nobody read a confidence.
+    ax.ticklabel_format(axis="y", useOffset=False)
+    if ylim is not None:
+        ax.set_ylim(*ylim)
     ax.set_xlabel("time since start, s")
     ax.set_ylabel(ylabel)
     ax.set_title(title)
@@ -225,8 +230,10 @@ def trend(times_s: np.ndarray, series: dict[str, np.ndarray], *, title: str = "T
     return fig, ax
 
 
-def alert_timeline(alerts: Iterable[dict], t0_ns: int, *, title: str = "Alert timeline"):
-    """One row per bearing; each alert a dot in its state's colour at its time."""
+def alert_timeline(alerts: Iterable[dict], t0_ns: int, *, title: str = "Alert timeline",
+                   span_s: tuple[float, float] | None = None):
+    """One row per bearing; each alert a dot in its state's colour at its time; ``span_s`` is the time axis
+    (the recording's span, so that one alert is seen in its context)."""
     alerts = list(alerts)
     bearings = sorted({a["bearing"] for a in alerts})
     fig, ax = figure(9.0, max(1.6, 0.5 * len(bearings) + 1.0))
@@ -237,6 +244,8 @@ def alert_timeline(alerts: Iterable[dict], t0_ns: int, *, title: str = "Alert ti
     ax.set_yticks(range(len(bearings)))
     ax.set_yticklabels(bearings)
     ax.set_ylim(-0.6, len(bearings) - 0.3)
+    if span_s is not None:
+        ax.set_xlim(*span_s)
     ax.set_xlabel("time since start, s")
     ax.set_title(title if alerts else title + " (no alerts)")
     fig.tight_layout()

@@ -108,7 +108,8 @@ def bearing_html(sec: BearingSection, index: int) -> str:
     if sec.trend and sec.trend.get("t_s"):
         t = np.asarray(sec.trend["t_s"])
         series = {k: np.asarray(v, dtype=float) for k, v in sec.trend["series"].items()}
-        fig, _ = plots.trend(t, {k: v for k, v in series.items() if k == "confidence"}, title="Confidence over time", ylabel="confidence")
+        fig, _ = plots.trend(t, {k: v for k, v in series.items() if k == "confidence"}, title="Confidence over time",
+                             ylabel="confidence", ylim=(0.0, 1.05))
         parts.append(_img(plots.to_png(fig), "Trend of the verdict's confidence, window by window."))
         rest = {k: v for k, v in series.items() if k != "confidence"}
         if rest:
@@ -116,7 +117,10 @@ def bearing_html(sec: BearingSection, index: int) -> str:
             parts.append(_img(plots.to_png(fig), "Trend of the severity index and each family's strongest line SNR."))
     if sec.alerts or sec.trend:
         t0 = sec.details.get("t0_ns", sec.alerts[0]["time_ns"] if sec.alerts else 0)
-        fig, _ = plots.alert_timeline(sec.alerts, t0)
+        span = None
+        if sec.trend and sec.trend.get("t_s"):
+            span = (min(sec.trend["t_s"]) - 0.5, max(sec.trend["t_s"]) + 0.5)
+        fig, _ = plots.alert_timeline(sec.alerts, t0, span_s=span)
         parts.append(_img(plots.to_png(fig), "Alert timeline (state changes of the alert engine)."))
     facts = {"bearing": sec.details.get("bearing", ""), "geometry": sec.details.get("geometry", ""),
              "shaft speed": f"{d.shaft_hz:.3f} Hz ({d.shaft_hz * 60:.1f} rpm), given {d.shaft_hz_given:.3f} Hz"

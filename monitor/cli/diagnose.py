@@ -7,7 +7,7 @@ from monitor.cli._output import print_json, table
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("diagnose", help="diagnose a recording (.wav .csv .npy .npz .mat)")
+    p = sub.add_parser("diagnose", help="diagnose a recording (.wav .csv .npy .npz .mat .mcap)")
     p.add_argument("path", metavar="PATH", help="recording file")
     p.add_argument("--fs", type=float, default=None, help="sample rate in Hz (for files that do not carry it)")
     speed = p.add_mutually_exclusive_group()

@@ -31,7 +31,7 @@ from typing import Mapping, Sequence
 
 import numpy as np
 
-from models.doe import Factor, RANK_RTOL, alias_structure, combination_text
+from models.doe import Factor, alias_structure
 from models.terms import INTERCEPT, Term, model_matrix, parse_terms, sort_terms
 from simulator.errors import InputError
 

@@ -61,7 +61,6 @@ def run(args: argparse.Namespace) -> int:
         except ValueError:
             raise InputError(f"--speed must be 'max' or a number, got {args.speed!r}") from None
     data = replay_config(args.path, speed)
-    pub = None
     if args.publish:
         data["transport"]["publish"] = zenoh_options(args, default_connect=False)
         if not (args.connect or args.listen):

@@ -22,6 +22,7 @@ from pathlib import Path
 import pytest
 
 from monitor.config import ConfigError, load_config
+from testkit import make_pki
 
 CONFIGS = Path(__file__).resolve().parents[2] / "deploy" / "configs"
 ROUTED = ["gateway-routed.toml", "gateway-routed-south.toml", "gateway-routed-east.toml"]
@@ -121,23 +122,12 @@ def test_tls_gateway_config_fails_fast_without_its_certificates():
         load_config(CONFIGS / "gateway-routed-tls.toml", environ={})
 
 
-def _openssl(*args, cwd):
-    subprocess.run(["openssl", *args], cwd=cwd, check=True, capture_output=True, timeout=60)
-
-
 @pytest.fixture(scope="module")
 def pki(tmp_path_factory):
     if shutil.which("openssl") is None:
         pytest.skip("openssl command not available")
-    d = tmp_path_factory.mktemp("pki")
-    ec = ["-newkey", "ec", "-pkeyopt", "ec_paramgen_curve:P-256", "-nodes"]
-    _openssl("req", "-x509", *ec, "-keyout", "ca.key", "-out", "ca.pem", "-days", "2", "-subj", "/CN=plant-ca", cwd=d)
-    for name in ("router1", "gw-north-1", "control-room"):
-        _openssl("req", *ec, "-keyout", f"{name}.key", "-out", f"{name}.csr", "-subj", f"/CN={name}", cwd=d)
-        (d / f"{name}.ext").write_text("subjectAltName=DNS:localhost\nextendedKeyUsage=serverAuth,clientAuth\n")
-        _openssl("x509", "-req", "-in", f"{name}.csr", "-CA", "ca.pem", "-CAkey", "ca.key", "-CAcreateserial",
-                 "-out", f"{name}.pem", "-days", "2", "-extfile", f"{name}.ext", cwd=d)
-    return d
+    return make_pki(tmp_path_factory.mktemp("pki"), ("router1", "gw-north-1", "control-room"), ca_cn="plant-ca",
+                    san="DNS:localhost")
 
 
 def _free_port() -> int:

@@ -15,6 +15,7 @@ import time
 from pathlib import Path
 
 import pytest
+from testkit import wait_file
 
 BIN = [sys.executable, "-c", "import sys; from monitor.cli import main; sys.exit(main(sys.argv[1:]))"]
 REPO = Path(__file__).resolve().parents[2]
@@ -59,15 +60,6 @@ overlap = 0.5
 directory = "{tmp / ('rec-' + site)}"
 """)
     return p
-
-
-def wait_file(path: Path, text: str, timeout: float) -> bool:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if path.exists() and text in path.read_text():
-            return True
-        time.sleep(0.05)
-    return False
 
 
 def statuses_via_router(router: str, timeout: float = 30.0, want: int = 3) -> dict:

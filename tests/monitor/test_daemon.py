@@ -14,6 +14,7 @@ from monitor.config import load_config
 from monitor.daemon import Daemon, WindowBuffer
 from monitor.recording import RecordingReader
 from monitor.transports import make_transport
+from testkit import wait_for
 
 FS = 10_000.0
 BLOCK = 500  # 50 ms
@@ -78,15 +79,6 @@ def test_window_buffer_restarts_after_a_gap():
     assert buf.push(np.ones(600), T0, FS) == []
     out = buf.push(np.ones(600), T0 + round(700 * 1e9 / FS), FS)  # 100 samples missing
     assert out == [] and buf.fill == 600 and buf.t0_ns == T0 + round(700 * 1e9 / FS)
-
-
-def wait_for(cond, timeout=5.0):
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if cond():
-            return True
-        time.sleep(0.01)
-    return cond()
 
 
 def run_live(tmp_path, channel, n_blocks=40):

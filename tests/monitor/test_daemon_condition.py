@@ -10,7 +10,6 @@ from __future__ import annotations
 import json
 import logging
 import math
-import time
 
 import numpy as np
 import pytest
@@ -22,6 +21,7 @@ from monitor.daemon import Daemon
 from monitor.limits import learn_limit
 from monitor.recording import RecordingReader
 from monitor.transports import make_transport
+from testkit import wait_for
 
 FS = 10_000.0
 BLOCK = 500  # 50 ms
@@ -64,13 +64,6 @@ def sine_block(seq, amplitude, n=BLOCK):
 
 def v_rms_mm_s(a_m_s2):
     return a_m_s2 / (2 * np.pi * F_HZ) / math.sqrt(2) * 1e3
-
-
-def wait_for(cond, timeout=10.0):
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline and not cond():
-        time.sleep(0.01)
-    return cond()
 
 
 def run(config, blocks, n_windows, analyse=healthy_analyse):

@@ -16,6 +16,7 @@ from pathlib import Path
 import pytest
 
 from monitor.recording import RecordingReader
+from testkit import wait_file
 
 BIN = [sys.executable, "-c", "import sys; from monitor.cli import main; sys.exit(main(sys.argv[1:]))"]
 REPO = Path(__file__).resolve().parents[2]
@@ -103,15 +104,6 @@ def spawn(args, tmp: Path, name: str, env_extra: dict | None = None, **kw):
     err = open(tmp / f"{name}.err", "w")
     env = {**os.environ, "PYTHONUNBUFFERED": "1", **(env_extra or {})}
     return subprocess.Popen(BIN + args, stdout=out, stderr=err, cwd=REPO, env=env, **kw)
-
-
-def wait_file(path: Path, text: str, timeout: float) -> bool:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if path.exists() and text in path.read_text():
-            return True
-        time.sleep(0.05)
-    return False
 
 
 def query_status(zport: int, timeout: float = 15.0) -> dict:

@@ -6,7 +6,6 @@ Certificates are generated in the test with the openssl command line (a CA, a ro
 import json
 import shutil
 import socket
-import subprocess
 import time
 
 import pytest
@@ -14,27 +13,15 @@ import pytest
 zenoh = pytest.importorskip("zenoh")
 
 from monitor.zenoh_security import site_acl, tls_link_config  # noqa: E402
+from testkit import make_pki  # noqa: E402
 from simulator.errors import InputError  # noqa: E402
 
 pytestmark = pytest.mark.skipif(shutil.which("openssl") is None, reason="openssl command not available")
 
 
-def _openssl(*args, cwd):
-    subprocess.run(["openssl", *args], cwd=cwd, check=True, capture_output=True, timeout=60)
-
-
 @pytest.fixture(scope="module")
 def pki(tmp_path_factory):
-    d = tmp_path_factory.mktemp("pki")
-    ec = ["-newkey", "ec", "-pkeyopt", "ec_paramgen_curve:P-256", "-nodes"]
-    _openssl("req", "-x509", *ec, "-keyout", "ca.key", "-out", "ca.pem", "-days", "2", "-subj", "/CN=test-ca", cwd=d)
-    for name in ("router", "gw-north", "reader"):
-        _openssl("req", *ec, "-keyout", f"{name}.key", "-out", f"{name}.csr", "-subj", f"/CN={name}", cwd=d)
-        (d / f"{name}.ext").write_text("subjectAltName=DNS:localhost,IP:127.0.0.1\nextendedKeyUsage=serverAuth,clientAuth\n")
-        _openssl("x509", "-req", "-in", f"{name}.csr", "-CA", "ca.pem", "-CAkey", "ca.key", "-CAcreateserial",
-                 "-out", f"{name}.pem", "-days", "2", "-extfile", f"{name}.ext", cwd=d)
-    _openssl("req", "-x509", *ec, "-keyout", "rogue.key", "-out", "rogue.pem", "-days", "2", "-subj", "/CN=gw-north", cwd=d)
-    return d
+    return make_pki(tmp_path_factory.mktemp("pki"), ("router", "gw-north", "reader"), rogue_cn="gw-north")
 
 
 def _free_port():

@@ -2,12 +2,12 @@
 from __future__ import annotations
 
 import json
-import time
 
 import numpy as np
 
 from monitor import wire
 from monitor.config import load_config
+from testkit import wait_for  # noqa: F401  (re-exported: the reliability tests import it from here)
 
 FS = 10_000.0
 BLOCK = 500  # 50 ms blocks
@@ -39,13 +39,6 @@ def noise_block(seq: int, *, fs: float = FS, n: int = BLOCK, scale: float = 0.2,
     return wire.encode_array(x, fs, t0, seq, dtype=dtype)
 
 
-def wait_for(cond, timeout=10.0):
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if cond():
-            return True
-        time.sleep(0.01)
-    return cond()
 
 
 class Events:

@@ -237,4 +237,38 @@ def load_classifier(path: str | Path | None = None) -> tuple[Any, dict]:
         raise InputError(f"refusing {model_file}: skops could not load it ({exc})") from None
     if getattr(model, "feature_version_", None) != FEATURE_VERSION:
         raise InputError(f"{model_file}: the model's feature version disagrees with its card")
+    predict_forests_sequentially(model)
     return model, card
+
+
+def _forest_proba(forest, X):
+    """`RandomForestClassifier.predict_proba` for a single output, the trees summed in order, no joblib.
+
+    The same sum in the same order as scikit-learn's sequential path (`_accumulate_prediction`), hence
+    bit-identical; scikit-learn dispatches each tree through joblib with a configuration context, ~45 µs
+    a tree, which for one window is most of a 100-tree forest's cost (~5 ms of the fused verdict).
+    """
+    X = forest._validate_X_predict(X)
+    proba = forest.estimators_[0].predict_proba(X, check_input=False)
+    for tree in forest.estimators_[1:]:
+        proba += tree.predict_proba(X, check_input=False)
+    return proba / len(forest.estimators_)
+
+
+def predict_forests_sequentially(model: Any) -> int:
+    """Give every single-output random forest inside ``model`` the sequential `_forest_proba`; returns how
+    many. Applied to loaded artifacts only (the live path scores one window at a time)."""
+    import types
+
+    from sklearn.ensemble import RandomForestClassifier
+
+    done = 0
+    for member in getattr(model, "members_", [model]):
+        calibrated = getattr(getattr(member, "model_", None), "calibrated_classifiers_", [])
+        for cc in calibrated:
+            est = cc.estimator
+            for _, step in getattr(est, "steps", [(None, est)]):
+                if isinstance(step, RandomForestClassifier) and step.n_outputs_ == 1:
+                    step.predict_proba = types.MethodType(_forest_proba, step)
+                    done += 1
+    return done

@@ -128,3 +128,27 @@ def test_shipped_artifact_loads_and_is_small():
     assert (SHIPPED_DIR / card["model_file"]).stat().st_size < 2_000_000
     assert card["features"]["version"] == FEATURE_VERSION
     assert sorted(model.classes_) == sorted(card["model"]["classes"])
+
+
+def test_sequential_forest_prediction_is_bit_identical():
+    """The loaded artifact's forests predict through `_forest_proba`: the same numbers as scikit-learn's."""
+    import numpy as np
+    from sklearn.ensemble import RandomForestClassifier
+
+    from models.artifacts import _forest_proba
+
+    rng = np.random.default_rng(0)
+    X, y = rng.normal(size=(200, 6)), rng.integers(0, 3, 200)
+    forest = RandomForestClassifier(n_estimators=30, random_state=0).fit(X, y)
+    Xt = rng.normal(size=(5, 6))
+    assert np.array_equal(_forest_proba(forest, Xt), forest.predict_proba(Xt))
+
+
+def test_shipped_artifact_has_its_forest_on_the_sequential_path():
+    from models.artifacts import _forest_proba, load_classifier
+
+    model, _ = load_classifier()
+    patched = [step for m in model.members_ for cc in m.model_.calibrated_classifiers_
+               for _, step in getattr(cc.estimator, "steps", [])
+               if getattr(getattr(step, "predict_proba", None), "__func__", None) is _forest_proba]
+    assert patched, "the shipped ensemble's random forest should predict through _forest_proba"

@@ -170,17 +170,12 @@ def _ingest_live(progress) -> dict[str, float]:
     """64 channels at 51.2 kHz for 4 s, paced in real time by another process, into a recording daemon
     running the real analysis: every block must arrive and be recorded (analysis windows may be dropped
     under overload, and are counted)."""
-    from monitor.config import load_config
     from monitor.daemon import Daemon
 
     channels, seconds = 64, 4
     ep = f"tcp/127.0.0.1:{_free_port()}"
     with tempfile.TemporaryDirectory() as tmp:
-        cfg = load_config(data={
-            "gateway": {"site": "bench"}, "transport": {"kind": "zenoh", "zenoh": {"mode": "peer", "listen": [ep]}},
-            "bearings": [{"id": f"b{c % 4}", "machine": f"m{c // 4}", "geometry": "6205", "fs_hz": FS,
-                          "speed": {"source": "fixed", "rpm": 1800}} for c in range(channels)],
-            "recording": {"directory": tmp}}, environ={})
+        cfg = _zenoh_gateway(ep, channels, tmp)
         d = Daemon(cfg).start()
         d.wait_ready()
         pub = subprocess.Popen([sys.executable, "-c", _PUBLISHER, ep, str(seconds * 10), str(channels), "1", str(FS),
@@ -199,6 +194,17 @@ def _ingest_live(progress) -> dict[str, float]:
             "ingest_64ch_windows_dropped": float(s["counters"]["windows_dropped"])}
 
 
+def _zenoh_gateway(endpoint: str, channels: int, recordings: str, **sections):
+    """A gateway listening on ``endpoint`` for ``channels`` 6205 bearings at 51.2 kHz, 1800 rpm."""
+    from monitor.config import load_config
+
+    return load_config(data={
+        "gateway": {"site": "bench"}, "transport": {"kind": "zenoh", "zenoh": {"mode": "peer", "listen": [endpoint]}},
+        "bearings": [{"id": f"b{c % 4}", "machine": f"m{c // 4}", "geometry": "6205", "fs_hz": FS,
+                      "speed": {"source": "fixed", "rpm": 1800}} for c in range(channels)],
+        "recording": {"directory": recordings}, **sections}, environ={})
+
+
 def _envelope_only(samples, fs, geometry, shaft_hz, *, provenance=None):
     """The envelope part of the pipeline alone (module-level: worker processes must import it)."""
     from monitor.pipeline import analyse_window
@@ -209,18 +215,13 @@ def _envelope_only(samples, fs, geometry, shaft_hz, *, provenance=None):
 def _latency(progress, analyse=None, label="fused") -> float:
     import numpy as np
 
-    from monitor.config import load_config
     from monitor.daemon import Daemon
 
     channels, seconds = 16, 6
     ep = f"tcp/127.0.0.1:{_free_port()}"
     with tempfile.TemporaryDirectory() as tmp:
-        cfg = load_config(data={
-            "gateway": {"site": "bench"}, "transport": {"kind": "zenoh", "zenoh": {"mode": "peer", "listen": [ep]}},
-            "bearings": [{"id": f"b{c % 4}", "machine": f"m{c // 4}", "geometry": "6205", "fs_hz": FS,
-                          "speed": {"source": "fixed", "rpm": 1800}} for c in range(channels)],
-            "windows": {"length_s": 1.0, "overlap": 0.0},
-            "limits": {"analysis_processes": 2}, "recording": {"directory": tmp}}, environ={})
+        cfg = _zenoh_gateway(ep, channels, tmp, windows={"length_s": 1.0, "overlap": 0.0},
+                             limits={"analysis_processes": 2})
         d = Daemon(cfg, analyse=analyse).start()
         d.wait_ready()
         expect = channels * (seconds - 1)

@@ -371,7 +371,8 @@ def diagnose_signal(
         provenance={**prov, "prewhiten": cfg.prewhiten, "band_rule": ctx.extras["band_rule"],
                     "kurtogram_level": ctx.kurtogram.level,
                     "kurtogram_sk": ctx.kurtogram.max_sk,
-                    "assessor_notes": {r.assessor: r.notes for r in results}},
+                    "assessor_notes": {r.assessor: r.notes for r in results},
+                    "assessor_scores": {r.assessor: dict(r.scores) for r in results}},
     )
 
 

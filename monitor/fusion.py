@@ -193,15 +193,11 @@ def fused_diagnosis(
         assessors.append(rsm)
     if "classifier" in parts:
         assessors.append(classifier if classifier is not None else ClassifierAssessor())
-    recorded: dict[str, dict[str, float]] = {}
-    wrapped = [_Recorder(a, recorded, with_envelope=(i == 0)) for i, a in enumerate(assessors)]
-    if not wrapped:
-        wrapped = [_Recorder(None, recorded, with_envelope=True)]
-    d = diagnose_signal(x, fs, geometry, shaft_hz, assessors=wrapped, provenance=provenance, config=config)
+    d = diagnose_signal(x, fs, geometry, shaft_hz, assessors=assessors, provenance=provenance, config=config)
     if d.fault == "unknown":  # a sensor problem: nothing to fuse
         return d
     notes = d.provenance.get("assessor_notes", {})
-    per_part = {name: _part_probabilities(sc) for name, sc in recorded.items() if sc}
+    per_part = {name: _part_probabilities(sc) for name, sc in d.provenance.get("assessor_scores", {}).items() if sc}
     confident = {name: max(p, key=p.get) for name, p in per_part.items() if max(p.values()) >= DISAGREE_P}
     # Only a contradiction between *faults* is one: healthy against a fault is the detection question the
     # summed evidence answers — and must, because the envelope cannot tell an outer-race spall from the
@@ -230,26 +226,3 @@ def fused_diagnosis(
                       reason=reason, severity="unknown")
     return d.model_copy(update=update)
 
-
-class _Recorder:
-    """Pass-through assessor that keeps each part's scores for the guards (and, first in line, computes
-    the envelope assessor's scores from the same context: diagnose_signal keeps only its notes)."""
-
-    def __init__(self, inner: Any, store: dict, *, with_envelope: bool):
-        self.inner = inner
-        self.store = store
-        self.with_envelope = with_envelope
-        self.name = inner.name if inner is not None else "fusion"
-        self.version = inner.version if inner is not None else "1"
-        self.weight = getattr(inner, "weight", 1.0) if inner is not None else 0.0
-
-    def __call__(self, ctx: AnalysisContext) -> Assessment:
-        from monitor.diagnosis import EnvelopeAssessor
-
-        if self.with_envelope:
-            self.store["envelope"] = dict(EnvelopeAssessor()(ctx).scores)
-        if self.inner is None:
-            return Assessment(assessor=self.name, version=self.version, scores={})
-        a = self.inner(ctx)
-        self.store[a.assessor] = dict(a.scores)
-        return a

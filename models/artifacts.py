@@ -24,6 +24,8 @@ from importlib import metadata
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from monitor.dsp.features import FEATURE_VERSION
 from simulator.errors import InputError
 
@@ -238,6 +240,7 @@ def load_classifier(path: str | Path | None = None) -> tuple[Any, dict]:
     if getattr(model, "feature_version_", None) != FEATURE_VERSION:
         raise InputError(f"{model_file}: the model's feature version disagrees with its card")
     predict_forests_sequentially(model)
+    predict_without_validation(model)
     return model, card
 
 
@@ -272,3 +275,224 @@ def predict_forests_sequentially(model: Any) -> int:
                     step.predict_proba = types.MethodType(_forest_proba, step)
                     done += 1
     return done
+
+
+class _Unsupported(Exception):
+    """A model structure `FastPredictor` does not reproduce: the scikit-learn path stays in use."""
+
+
+class _FastForest:
+    """A single-output random forest's ``predict_proba`` with all trees walked at once (numpy, no joblib).
+
+    The same arithmetic as `_forest_proba` (hence as scikit-learn's): X cast to float32 as the trees
+    were fitted on, ``x <= threshold`` compared in float64 at every split (Cython ``Tree.apply``), each
+    tree's leaf row of ``tree_.value`` taken, the rows summed tree after tree in the forest's order (a
+    cumulative sum is sequential by definition, unlike ``sum``'s pairwise reduction), divided by the
+    number of trees. Non-finite inputs never get here (`FastPredictor` rejects them first), so the NaN
+    branch of ``apply`` (``missing_go_to_left``) is not needed.
+    """
+
+    def __init__(self, forest) -> None:
+        if getattr(forest, "n_outputs_", None) != 1:
+            raise _Unsupported("multi-output forest")
+        self.n_features = int(forest.n_features_in_)
+        self.n_classes = int(forest.n_classes_)
+        trees = [t.tree_ for t in forest.estimators_]
+        sizes = np.array([t.node_count for t in trees])
+        self.roots = np.concatenate([[0], np.cumsum(sizes)[:-1]])
+        left, right, feat, thr, val = [], [], [], [], []
+        for off, t in zip(self.roots, trees):
+            leaf = t.children_left == -1
+            left.append(np.where(leaf, -1, t.children_left + off))
+            right.append(np.where(leaf, -1, t.children_right + off))
+            feat.append(np.where(leaf, 0, t.feature))
+            thr.append(t.threshold)
+            val.append(t.value[:, 0, : self.n_classes])
+        self.left = np.concatenate(left)
+        self.right = np.concatenate(right)
+        self.leaf = self.left == -1
+        self.feature = np.concatenate(feat)
+        self.threshold = np.concatenate(thr).astype(np.float64)
+        self.value = np.concatenate(val).astype(np.float64)
+        self.n_trees = len(trees)
+
+    def predict_proba(self, X: np.ndarray) -> np.ndarray:
+        if X.shape[1] != self.n_features:
+            raise ValueError(f"X has {X.shape[1]} features, the forest expects {self.n_features}")
+        x32 = np.asarray(X, dtype=np.float32)
+        n = x32.shape[0]
+        node = np.repeat(self.roots[:, None], n, axis=1)  # (trees, samples)
+        rows = np.broadcast_to(np.arange(n)[None, :], node.shape)
+        while True:
+            inner = ~self.leaf[node]
+            if not inner.any():
+                break
+            go_left = x32[rows, self.feature[node]].astype(np.float64) <= self.threshold[node]
+            node = np.where(inner, np.where(go_left, self.left[node], self.right[node]), node)
+        proba = np.cumsum(self.value[node], axis=0)[-1]
+        return proba / self.n_trees
+
+
+class _FastCalibrated:
+    """One `sklearn.calibration._CalibratedClassifier` (Pipeline of StandardScalers + SVC, MLP or random
+    forest; per-class sigmoid calibrators) predicting without input validation, step for step as
+    scikit-learn computes it (`FastPredictor` says why and what is checked instead)."""
+
+    def __init__(self, cc) -> None:
+        from sklearn.ensemble import RandomForestClassifier
+        from sklearn.neural_network import MLPClassifier
+        from sklearn.preprocessing import LabelEncoder, StandardScaler
+        from sklearn.svm import SVC
+
+        if cc.method != "sigmoid":
+            raise _Unsupported(f"calibration {cc.method}")
+        steps = [s for _, s in getattr(cc.estimator, "steps", [(None, cc.estimator)])]
+        self.scalers = []
+        for s in steps[:-1]:
+            if type(s) is not StandardScaler:
+                raise _Unsupported(f"pipeline step {type(s).__name__}")
+            self.scalers.append((s.mean_ if s.with_mean else None, s.scale_ if s.with_std else None))
+        est = steps[-1]
+        self.classes = np.asarray(cc.classes)
+        if self.classes.shape[0] <= 2 or len(est.classes_) != self.classes.shape[0]:
+            raise _Unsupported("binary or partial-class calibration")
+        self.pos_class_indices = LabelEncoder().fit(self.classes).transform(est.classes_)
+        self.calibrators = []
+        for cal in cc.calibrators:
+            if type(cal).__name__ != "_SigmoidCalibration":
+                raise _Unsupported(f"calibrator {type(cal).__name__}")
+            self.calibrators.append((cal.a_, cal.b_))
+        self.est = est
+        if type(est) is SVC:
+            if est._sparse or callable(est.kernel) or est._impl not in ("c_svc", "nu_svc"):
+                raise _Unsupported("sparse, precomputed or non-classifier SVM")
+            self.response = self._svc_decision
+        elif type(est) is MLPClassifier:
+            self.response = self._mlp_proba
+        elif type(est) is RandomForestClassifier:
+            self.forest = _FastForest(est)
+            self.response = self.forest.predict_proba
+        else:
+            raise _Unsupported(f"estimator {type(est).__name__}")
+
+    def _svc_decision(self, X: np.ndarray) -> np.ndarray:
+        # SVC.decision_function: libsvm's dense decision values, then the one-vs-rest vote transform.
+        from sklearn.svm import _libsvm
+        from sklearn.svm._base import LIBSVM_IMPL
+        from sklearn.utils.multiclass import _ovr_decision_function
+
+        e = self.est
+        dec = _libsvm.decision_function(
+            np.ascontiguousarray(X, dtype=np.float64), e.support_, e.support_vectors_, e._n_support,
+            e._dual_coef_, e._intercept_, e._probA, e._probB, svm_type=LIBSVM_IMPL.index(e._impl),
+            kernel=e.kernel, degree=e.degree, cache_size=e.cache_size, coef0=e.coef0, gamma=e._gamma)
+        if e.decision_function_shape == "ovr":
+            return _ovr_decision_function(dec < 0, -dec, len(e.classes_))
+        return dec
+
+    def _mlp_proba(self, X: np.ndarray) -> np.ndarray:
+        y = self.est._forward_pass_fast(X, check_input=False)
+        if self.est.n_outputs_ == 1:
+            y = y.ravel()
+        return np.vstack([1 - y, y]).T if y.ndim == 1 else y
+
+    def predict_proba(self, X: np.ndarray) -> np.ndarray:
+        from scipy.special import expit
+
+        Xt = X
+        for mean, scale in self.scalers:  # StandardScaler.transform: on a copy, in place
+            Xt = Xt.copy()
+            if mean is not None:
+                Xt -= mean.astype(Xt.dtype)
+            if scale is not None:
+                Xt /= scale.astype(Xt.dtype)
+        predictions = self.response(Xt)
+        if predictions.ndim == 1:
+            predictions = predictions.reshape(-1, 1)
+        n_classes = self.classes.shape[0]
+        proba = np.zeros((X.shape[0], n_classes))
+        for class_idx, this_pred, (a, b) in zip(self.pos_class_indices, predictions.T, self.calibrators):
+            proba[:, class_idx] = expit(-(a * np.ravel(this_pred) + b))
+        denominator = np.sum(proba, axis=1)[:, np.newaxis]
+        uniform_proba = np.full_like(proba, 1 / n_classes)
+        proba = np.divide(proba, denominator, out=uniform_proba, where=denominator != 0)
+        proba[(1.0 < proba) & (proba <= 1.0 + 1e-5)] = 1.0
+        return proba
+
+
+class FastPredictor:
+    """Probabilities of a loaded `FaultClassifier` / `EnsembleClassifier` without scikit-learn's per-call
+    overhead, bit-identical to its own ``predict_proba`` (tested).
+
+    For one window, scikit-learn spends most of a prediction validating: every ``check_array`` of the
+    scaler, the SVM, each tree, the calibrators (dataframe detection, tags, fitted checks), plus a
+    LabelEncoder per call — ~4 ms of the fused verdict for 3 members, for microseconds of arithmetic.
+    Here the structure is read once at load; per call the input is checked once (2-D, the fitted width,
+    finite — scikit-learn raises ``ValueError`` for NaN/inf, so does this) and the same numpy/libsvm
+    operations run in the same order. Structures it does not reproduce (isotonic calibration, a binary
+    problem, other estimators or pipeline steps) raise `_Unsupported` at construction, and the model
+    keeps scikit-learn's path.
+    """
+
+    def __init__(self, model: Any) -> None:
+        self.model = model
+        self.members = []
+        for m in getattr(model, "members_", [model]):
+            calibrated = getattr(getattr(m, "model_", None), "calibrated_classifiers_", None)
+            if not calibrated:
+                raise _Unsupported("not a calibrated FaultClassifier")
+            self.members.append((m, np.asarray(m.columns_), [_FastCalibrated(cc) for cc in calibrated]))
+        self.n_features = int(model.n_features_in_)
+
+    def _check(self, X) -> np.ndarray:
+        X = np.asarray(X, dtype=np.float64)
+        if X.ndim != 2 or X.shape[1] != self.n_features:
+            raise ValueError(f"X has shape {X.shape}; the model expects (n_samples, {self.n_features})")
+        if not np.isfinite(X).all():
+            raise ValueError("Input X contains NaN or infinity.")
+        return X
+
+    @staticmethod
+    def _member(X: np.ndarray, columns: np.ndarray, calibrated: list) -> np.ndarray:
+        Xm = X[:, columns]
+        mean_proba = np.zeros((X.shape[0], calibrated[0].classes.shape[0]))
+        for cc in calibrated:  # CalibratedClassifierCV.predict_proba: the mean over its classifiers
+            mean_proba += cc.predict_proba(Xm)
+        mean_proba /= len(calibrated)
+        return mean_proba
+
+    def member_proba(self, X) -> dict[str, np.ndarray]:
+        """`EnsembleClassifier.member_proba`: each member's calibrated probabilities, by kind."""
+        X = self._check(X)
+        return {m.kind: self._member(X, cols, cal) for m, cols, cal in self.members}
+
+    def predict_proba(self, X) -> np.ndarray:
+        """``predict_proba`` of the model (the members' mean for an ensemble)."""
+        if hasattr(self.model, "members_"):
+            return np.mean(list(self.member_proba(X).values()), axis=0)
+        X = self._check(X)
+        _, cols, cal = self.members[0]
+        return self._member(X, cols, cal)
+
+    def out_of_range_fraction(self, X, sigma: float = 8.0) -> float:
+        """`FaultClassifier.out_of_range_fraction` (of the first member for an ensemble)."""
+        X = self._check(X)
+        m, cols, _ = self.members[0]
+        z = np.abs(np.median(X[:, cols], axis=0) - m.train_median_) / m.train_scale_
+        return float(np.mean(z > sigma))
+
+
+def predict_without_validation(model: Any) -> bool:
+    """Route a loaded model's ``predict_proba`` (and ``member_proba``, ``out_of_range_fraction``) through a
+    `FastPredictor` (instance attributes; the class methods stay the reference). Returns whether it did:
+    a structure the fast path does not reproduce keeps scikit-learn's path."""
+    try:
+        fast = FastPredictor(model)
+    except (_Unsupported, AttributeError):
+        return False
+    model.predict_proba = fast.predict_proba
+    model.out_of_range_fraction = fast.out_of_range_fraction
+    if hasattr(model, "members_"):
+        model.member_proba = fast.member_proba
+    model.fast_predictor_ = fast
+    return True

@@ -152,3 +152,51 @@ def test_shipped_artifact_has_its_forest_on_the_sequential_path():
                for _, step in getattr(cc.estimator, "steps", [])
                if getattr(getattr(step, "predict_proba", None), "__func__", None) is _forest_proba]
     assert patched, "the shipped ensemble's random forest should predict through _forest_proba"
+
+
+def _sklearn_member_proba(model, X):
+    """The reference: scikit-learn's own path (the class methods, not a loaded model's fast attributes)."""
+    return EnsembleClassifier.member_proba(model, X)
+
+
+def test_fast_predictor_is_bit_identical(fitted):
+    """`FastPredictor` reproduces scikit-learn's probabilities exactly (the bar: equal, not close),
+    also for rows far outside the training data and a two-layer MLP / deeper forest."""
+    from models.artifacts import FastPredictor
+
+    model, X = fitted
+    rng = np.random.default_rng(3)
+    Xt = np.vstack([X[:20], 50.0 * rng.normal(size=(10, X.shape[1])), X[:1] + 1e-9])
+    y = np.array(["healthy", "outer_race", "ball", "inner_race"] * 30)
+    deep = EnsembleClassifier(kinds=("mlp", "forest"), grids={"mlp": {"clf__hidden_layer_sizes": [(8, 4)]},
+                                                             "forest": {"clf__max_depth": [None]}})
+    deep.fit(X, y, np.repeat(np.arange(12), 10))
+    for m in (model, deep):
+        fast = FastPredictor(m)
+        ref, got = _sklearn_member_proba(m, Xt), fast.member_proba(Xt)
+        assert list(got) == list(ref)
+        for kind in ref:
+            assert np.array_equal(got[kind], ref[kind]), kind
+        assert np.array_equal(fast.predict_proba(Xt[:1]), EnsembleClassifier.predict_proba(m, Xt[:1]))
+        assert fast.out_of_range_fraction(Xt, 8.0) == EnsembleClassifier.out_of_range_fraction(m, Xt, 8.0)
+    bad = Xt[:2].copy()
+    bad[0, 1] = np.nan
+    with pytest.raises(ValueError):  # as scikit-learn: NaN is refused, not predicted
+        fast.member_proba(bad)
+    with pytest.raises(ValueError):
+        fast.member_proba(Xt[:, :-1])
+
+
+def test_shipped_artifact_predicts_on_the_fast_path_bit_identically():
+    from models.artifacts import load_classifier
+    from monitor.dsp.features import extract_features
+    from monitor.benchmarks.diagnosis import FS, SHAFT_HZ, window
+    from simulator import lookup_bearing
+
+    model, _ = load_classifier()
+    assert hasattr(model, "fast_predictor_"), "the shipped ensemble should predict through FastPredictor"
+    g = lookup_bearing("6205")
+    X = np.vstack([extract_features(window(seed), FS, g, SHAFT_HZ).values for seed in range(3)])
+    ref, got = _sklearn_member_proba(model, X), model.member_proba(X)
+    for kind in ref:
+        assert np.array_equal(got[kind], ref[kind]), kind

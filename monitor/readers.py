@@ -135,6 +135,13 @@ def _pick(names: list[str], channel: str | int | None, path: Path, default: int 
     lower = {n.lower(): n for n in names}
     if channel.lower() in lower:
         return lower[channel.lower()]
+    # A name token, e.g. "DE" for CWRU's "X119_DE_time": accepted when exactly one channel has it.
+    token = channel.lower()
+    hits = [n for n in names if token in n.lower().replace("-", "_").split("_")]
+    if len(hits) == 1:
+        return hits[0]
+    if len(hits) > 1:
+        raise InputError(f"{path}: channel {channel!r} is ambiguous: {', '.join(hits)}")
     raise InputError(f"{path}: no channel {channel!r}; channels: {', '.join(names)}")
 
 

@@ -62,6 +62,12 @@ def test_cwru_style_mat_v5_finds_de_channel_and_rpm(tmp_path):
     assert r.channels[:2] == ("X105_DE_time", "X105_FE_time")
     np.testing.assert_allclose(r.samples, X[:, 0] * 2)
     assert read_recording(p, channel="X105_FE_time", fs=FS).channel == "X105_FE_time"
+    # A name token picks the one channel that carries it; a token none carries names the channels.
+    assert read_recording(p, channel="fe", fs=FS).channel == "X105_FE_time"
+    with pytest.raises(InputError, match="no channel 'XY'.*X105_DE_time"):
+        read_recording(p, channel="XY", fs=FS)
+    with pytest.raises(InputError, match="'time' is ambiguous"):
+        read_recording(p, channel="time", fs=FS)
 
 
 def test_mfpt_style_struct_fields(tmp_path):

@@ -10,8 +10,8 @@ Factors of a rig design have fixed meanings (the paper's letters, PAPER.md §4):
 Responses per run (``RESPONSES``):
 
 - ``horizontal``, ``vertical``: the peak of the amplitude spectrum of the y and x (load direction)
-  acceleration, in g RMS — the paper's R1 and R2 (Table 4); Hann window, a sinusoid of amplitude a reads
-  a/√2 at its bin;
+  acceleration, in g RMS — the paper's R1 and R2 (Table 4); periodic Hann window, a sinusoid of amplitude a
+  reads a/√2 at its bin;
 - ``env_bpfo``, ``env_bpfi``, ``env_2bsf``: the squared-envelope-spectrum line of the load-direction
   acceleration at BPFO, BPFI and 2·BSF (largest bin within ±2 bins), g², demodulated in ``ENVELOPE_BAND_HZ``
   (Randall & Antoni, MSSP 25 (2011) 485, §3: squared envelope of the resonance band the impacts excite).
@@ -41,7 +41,9 @@ RESPONSES = ("horizontal", "vertical", "env_bpfo", "env_bpfi", "env_2bsf")
 ENVELOPE_BAND_HZ = {True: (2500.0, 5500.0), False: (600.0, 3000.0)}
 PAPER_WIDTH_MM = {"A": 2.0, "B": 1.0, "C": 2.0}  # PAPER.md Table 1
 KINDS = {"A": "outer", "B": "inner", "C": "ball"}
-RESPONSE_VERSION = "rigdoe-responses/1"  # bump when a response definition changes: invalidates caches
+RESPONSE_VERSION = "rigdoe-responses/2"  # bump when a response definition changes: invalidates caches
+# /2: periodic Hann (a 3-term kernel on the rfft) instead of the symmetric np.hanning, and the SES at a decimated
+# rate: both computed from one rfft, as the RSM assessor does from a diagnosis's spectrum (relative change ~1/n).
 
 
 def rig_factors(max_width_mm: float = 2.0, rpm: tuple[float, float] = (1000.0, 5000.0)) -> tuple[Factor, ...]:
@@ -104,30 +106,73 @@ def run_defects(run: Mapping[str, float], factors: Sequence[Factor]):
     return tuple(out)
 
 
-def _peak(x: np.ndarray, fs: float) -> float:
-    w = np.hanning(x.size)
-    a = np.abs(np.fft.rfft((x - x.mean()) * w)) * 2.0 / w.sum() / math.sqrt(2.0)
-    return float(a[1:].max())
+def peak_from_rfft(spectrum: np.ndarray, n: int) -> float:
+    """Peak of the periodic-Hann amplitude spectrum in RMS units (a/√2 for a tone of amplitude a on a
+    bin), from the rfft of the mean-free n-sample record.
+
+    A periodic Hann window is the three-term kernel (−¼, ½, −¼) in frequency (Harris, Proc. IEEE 66 (1978)
+    51, §V), so the windowed spectrum is ½·X[k] − ¼·(X[k−1] + X[k+1]) with X[−k] = conj(X[k]) beyond the
+    rfft's ends; the window's sum is n/2. Bins 1 … n//2.
+    """
+    X = np.asarray(spectrum)
+    h = X.size - 1  # n//2
+    ext = np.empty(X.size + 2, dtype=complex)
+    ext[1:-1] = X
+    ext[0] = np.conj(X[1])
+    # The bin after the last: X[h+1] = conj(X[n−h−1]) (n even: X[h−1]; n odd: X[h]).
+    ext[-1] = np.conj(X[n - h - 1])
+    w = 0.5 * ext[2:-1] - 0.25 * (ext[1:-2] + ext[3:])  # bins 1 … h
+    return float(np.abs(w).max() * (2.0 / (0.5 * n)) / math.sqrt(2.0))
 
 
-def _ses(x: np.ndarray, fs: float, band: tuple[float, float]) -> tuple[np.ndarray, np.ndarray]:
-    """Squared envelope spectrum (peak amplitude, units of x²) of the band, via the one-sided FFT."""
-    n = x.size
-    spec = np.fft.fft(x - x.mean())
-    f = np.fft.fftfreq(n, 1.0 / fs)
-    analytic = np.zeros(n, dtype=complex)
-    sel = (f >= band[0]) & (f <= band[1])
-    analytic[sel] = 2.0 * spec[sel]
-    env = np.abs(np.fft.ifft(analytic)) ** 2
-    w = np.hanning(n)
-    amp = np.abs(np.fft.rfft((env - env.mean()) * w)) * 2.0 / w.sum()
-    return np.fft.rfftfreq(n, 1.0 / fs), amp
+def envelope_lines_from_rfft(spectrum: np.ndarray, n: int, fs: float, band: tuple[float, float],
+                             lines_hz: Mapping[str, float]) -> dict[str, float]:
+    """Squared-envelope-spectrum lines (peak amplitude, units of x²) of the band: the largest bin within
+    ±2 bins (fs/n) of each frequency, from the rfft of the mean-free record.
+
+    The SES is `monitor.dsp.envelope.ses_from_rfft` (one-sided band → complex envelope at a decimated
+    rate, periodic Hann); its grid is zero-padded ×2, whose even bins are the unpadded spectrum's bins k·fs/n
+    exactly, so the lines are read on those. Equal, up to rounding, to squaring the full-rate analytic
+    signal of the band and taking its Hann-windowed spectrum (Randall & Antoni, MSSP 25 (2011) 485, §3).
+    """
+    from monitor.dsp.envelope import ses_from_rfft
+
+    df = fs / n
+    f_top = max(lines_hz.values()) + 3.0 * df
+    ses = ses_from_rfft(spectrum, n, fs, band, f_max_hz=f_top)
+    a = ses.amplitude[::2]
+    f = np.arange(a.size) * df
+    out = {}
+    for name, f0 in lines_hz.items():
+        sel = np.abs(f - f0) <= 2.0 * df
+        out[name] = float(a[sel].max()) if np.any(sel) else 0.0
+    return out
 
 
-def _line(f: np.ndarray, a: np.ndarray, f0: float) -> float:
-    df = f[1] - f[0]
-    sel = np.abs(f - f0) <= 2.0 * df
-    return float(a[sel].max()) if np.any(sel) else 0.0
+def responses_from_rfft(spectrum: np.ndarray, n: int, fs: float, rpm: float, geometry, *, sensor: bool,
+                        axis: str = "vertical", scale: float = 1.0) -> dict[str, float]:
+    """The responses of one channel (see `measure_channel`) from the rfft of its mean-free record.
+
+    ``scale`` converts the spectrum's units to g (the spectrum peak scales with it, the squared-envelope
+    lines with its square), so a diagnosis can pass its own spectrum (`monitor.diagnosis.AnalysisContext`)
+    of a channel in m/s² without a second transform.
+    """
+    from simulator.kinematics import defect_frequencies
+
+    if n < 64:
+        raise InputError(f"need a record of at least 64 samples, got {n}")
+    if axis not in ("vertical", "horizontal"):
+        raise InputError(f"axis must be 'vertical' (load direction) or 'horizontal', got {axis!r}")
+    out = {axis: peak_from_rfft(spectrum, n) * scale}
+    if axis == "vertical":
+        band = ENVELOPE_BAND_HZ[bool(sensor)]
+        if band[1] >= fs / 2:
+            raise InputError(f"envelope band {band} Hz needs fs > {2 * band[1]:g} Hz, got {fs:g}")
+        fr = defect_frequencies(geometry, rpm / 60.0)
+        lines = envelope_lines_from_rfft(spectrum, n, fs, band,
+                                         {"env_bpfo": fr.bpfo, "env_bpfi": fr.bpfi, "env_2bsf": 2 * fr.bsf})
+        out.update({k: v * scale * scale for k, v in lines.items()})
+    return out
 
 
 def measure_channel(x_g: np.ndarray, fs: float, rpm: float, geometry, *, sensor: bool,
@@ -136,24 +181,15 @@ def measure_channel(x_g: np.ndarray, fs: float, rpm: float, geometry, *, sensor:
     direction x, ``horizontal`` for y) and, for the load direction only, the three envelope lines.
 
     x_g : (n,) acceleration in g. The envelope lines of the DOE are taken on the load direction, so a
-    horizontal channel yields only ``horizontal``.
+    horizontal channel yields only ``horizontal``. Computed from one rfft of the mean-free record
+    (`responses_from_rfft`), the same code the RSM assessor runs on a diagnosis's spectrum.
     """
-    from simulator.kinematics import defect_frequencies
+    from scipy import fft as sfft
 
     x = np.asarray(x_g, dtype=float)
     if x.ndim != 1 or x.size < 64 or not np.all(np.isfinite(x)):
         raise InputError(f"need a finite 1-D record of at least 64 samples, got shape {x.shape}")
-    if axis not in ("vertical", "horizontal"):
-        raise InputError(f"axis must be 'vertical' (load direction) or 'horizontal', got {axis!r}")
-    out = {axis: _peak(x, fs)}
-    if axis == "vertical":
-        band = ENVELOPE_BAND_HZ[bool(sensor)]
-        if band[1] >= fs / 2:
-            raise InputError(f"envelope band {band} Hz needs fs > {2 * band[1]:g} Hz, got {fs:g}")
-        fr = defect_frequencies(geometry, rpm / 60.0)
-        f, a = _ses(x, fs, band)
-        out.update(env_bpfo=_line(f, a, fr.bpfo), env_bpfi=_line(f, a, fr.bpfi), env_2bsf=_line(f, a, 2 * fr.bsf))
-    return out
+    return responses_from_rfft(sfft.rfft(x - x.mean()), x.size, fs, rpm, geometry, sensor=sensor, axis=axis)
 
 
 def measure_responses(accel_g: np.ndarray, fs: float, rpm: float, geometry, *, sensor: bool) -> dict[str, float]:

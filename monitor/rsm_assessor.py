@@ -55,7 +55,7 @@ class RsmAssessor:
         self.version = f"{VERSION}/bundle-{created}"
 
     def __call__(self, ctx: AnalysisContext) -> Assessment:
-        from models.rigdoe import measure_channel
+        from models.rigdoe import responses_from_rfft
         from models.rigsurface import applicability, rsm_evidence
         from simulator.errors import InputError
 
@@ -65,8 +65,10 @@ class RsmAssessor:
             return Assessment(assessor=self.name, version=self.version, scores={},
                               notes={"applicable": False, "reasons": reasons})
         try:
-            measured = measure_channel(ctx.x * self.scale_to_g, ctx.fs, rpm, ctx.geometry,
-                                       sensor=self.sensor, axis=self.axis)
+            # From the window's own spectrum (rfft of the mean-free record): the same code the DOE measured
+            # its responses with (`models.rigdoe.measure_channel`), no second transform.
+            measured = responses_from_rfft(ctx.spectrum, ctx.x.size, ctx.fs, rpm, ctx.geometry, sensor=self.sensor,
+                                           axis=self.axis, scale=self.scale_to_g)
         except InputError as exc:
             return Assessment(assessor=self.name, version=self.version, scores={},
                               notes={"applicable": False, "reasons": [str(exc)]})

@@ -132,3 +132,57 @@ def test_rsm_evidence_says_when_it_does_not_apply():
     text = " ".join(e["reasons"])
     assert "6000 rpm is outside" in text and "sample rate" in text and "sensor" in text and "6205" in text
     assert not rsm_evidence(b, {"horizontal": -1.0}, rpm=3000)["applicable"]
+
+
+def _full_rate_responses(x, fs, rpm, g, band):
+    """The response definitions written out the long way: periodic Hann, the band's analytic signal at the
+    full rate, its squared envelope's Hann spectrum, the largest bin within ±2 bins of each line."""
+    n = x.size
+    w = 0.5 - 0.5 * np.cos(2 * np.pi * np.arange(n) / n)
+    xm = x - x.mean()
+    peak = np.abs(np.fft.rfft(xm * w))[1:].max() * 2 / w.sum() / math.sqrt(2)
+    spec = np.fft.fft(xm)
+    f = np.fft.fftfreq(n, 1 / fs)
+    analytic = np.zeros(n, dtype=complex)
+    sel = (f >= band[0]) & (f <= band[1])
+    analytic[sel] = 2 * spec[sel]
+    e = np.abs(np.fft.ifft(analytic)) ** 2
+    amp = np.abs(np.fft.rfft((e - e.mean()) * w)) * 2 / w.sum()
+    fa = np.arange(amp.size) * fs / n
+    fr = defect_frequencies(g, rpm / 60)
+    line = {k: amp[np.abs(fa - f0) <= 2 * fs / n].max() for k, f0 in
+            (("env_bpfo", fr.bpfo), ("env_bpfi", fr.bpfi), ("env_2bsf", 2 * fr.bsf))}
+    return {"vertical": peak, **line}
+
+
+@pytest.mark.parametrize("n", [25600, 25599])  # even and odd record lengths
+def test_rfft_responses_equal_the_full_rate_definition(n):
+    """`measure_channel` (one rfft, three-term Hann kernel, SES at a decimated rate) gives the numbers of
+    the definition computed at the full rate: equal up to rounding (1e-9 relative: FFTs of 25600 points
+    accumulate ~1e-13, the decimated and full-rate envelopes differ only by rounding)."""
+    p = RigParameters(sensor=SensorPath(seed=5))
+    sim = simulate(p, (Defect(kind="inner", width_m=1e-3),), rpm=3000, duration_s=1.0, fs=FS, sensor=True)
+    x = sim.accel_g[:n, 0]
+    got = rigdoe.measure_channel(x, FS, 3000, p.bearing, sensor=True)
+    want = _full_rate_responses(x, FS, 3000, p.bearing, rigdoe.ENVELOPE_BAND_HZ[True])
+    for k in want:
+        assert got[k] == pytest.approx(want[k], rel=1e-9), k
+
+
+def test_rsm_assessor_measures_from_the_diagnosis_spectrum():
+    """The assessor reads the responses off the shared AnalysisContext's spectrum of a channel in m/s²:
+    the same numbers as the DOE's `measure_channel` on the record in g (1e-12 relative: a scale applied
+    before or after the transform differs by rounding only)."""
+    from monitor.diagnosis import DiagnosisConfig, analyse
+    from models.rigdoe import responses_from_rfft
+    from simulator.params import G
+
+    p = RigParameters(sensor=SensorPath(seed=5))
+    sim = simulate(p, (Defect(kind="outer", width_m=1e-3),), rpm=4000, duration_s=1.0, fs=FS, sensor=True)
+    x_ms2 = sim.accel_g[:, 0] * G
+    ctx = analyse(x_ms2, FS, p.bearing, 4000 / 60, DiagnosisConfig())
+    got = responses_from_rfft(ctx.spectrum, x_ms2.size, FS, 4000, p.bearing, sensor=True, scale=1 / G)
+    want = rigdoe.measure_channel(x_ms2 / G, FS, 4000, p.bearing, sensor=True)
+    assert got.keys() == want.keys()
+    for k in want:
+        assert got[k] == pytest.approx(want[k], rel=1e-12), k

@@ -57,6 +57,14 @@ def default_analyse(samples, fs, geometry, shaft_hz, *, provenance=None):
     return analyse_window(samples, fs, geometry, shaft_hz, units=units, provenance=provenance)
 
 
+def _analyse_and_measure(analyse: Analyse, samples, fs, geometry, shaft_hz, provenance, units, iso):
+    """One window's diagnosis and its sample-based condition values (`monitor.condition.measure`), in
+    whichever process runs the analysis: the velocity spectrum then costs the daemon's own process (ingest,
+    recording, publishing share its GIL) nothing either."""
+    d = analyse(samples, fs, geometry, shaft_hz, provenance=provenance)
+    return d, measure(samples, fs, units, shaft_hz, iso)
+
+
 def _warm_worker() -> int:
     """Run in each analysis process at start-up: load the analysis and its models so the first window is
     not the slow one."""
@@ -140,7 +148,8 @@ class Window:
     samples: np.ndarray
     fs: float
     t0_ns: int
-    index: int = 0  # position among this channel's windows: results are released in this order
+    index: int = 0  # position in its release order (``order_key``): results are released in this order
+    order_key: str = ""  # the channel's key (live), or one key for all windows (replay: the in-thread order)
     enqueued: float = field(default_factory=time.monotonic)
     speed: dict | None = None     # the speed source's reading for this window (published with the diagnosis)
     measures: dict | None = None  # monitor.condition.measure: overall RMS, ISO velocity and zone
@@ -176,6 +185,11 @@ class Daemon:
         self.on_raw = on_raw
         # Replay has no network thread to protect: it may wait for analysis instead of dropping windows.
         self.backpressure = backpressure
+        # Replay releases results in the order the windows were cut, across channels, as one analysis
+        # thread would (whatever the number of processes); live only keeps each channel in order, so that
+        # one slow channel does not hold back the others' alerts.
+        self._order_globally = backpressure
+        self._windows_cut = 0
         self.finished = threading.Event()
         self.analyse = analyse or default_analyse
         self.on_event = on_event
@@ -253,7 +267,9 @@ class Daemon:
         elif self.analyse is default_analyse:
             _warm_worker()  # the models load now, not on the first window
         self._threads.append(threading.Thread(target=self._ingest_loop, name="ingest", daemon=True))
-        workers = max(cfg.limits.analysis_workers, cfg.limits.analysis_processes)
+        # Two threads per analysis process: while one publishes a result, the process already works on the
+        # window the other thread handed it (one thread per process left it idle for every emit).
+        workers = max(cfg.limits.analysis_workers, 2 * cfg.limits.analysis_processes)
         self._workers = workers
         for i in range(workers):
             self._threads.append(threading.Thread(target=self._analysis_loop, name=f"analysis-{i}", daemon=True))
@@ -512,10 +528,13 @@ class Daemon:
             buf = self._buffers[key] = WindowBuffer(length, hop)
         axis = keys.parse_raw_key(key).axis
         for x, t0 in buf.push(samples, header.t0_ns, header.fs):
-            index = ch.windows
+            order_key, index = key, ch.windows
+            if self._order_globally:
+                order_key, index = "", self._windows_cut
+                self._windows_cut += 1
             ch.windows += 1
             try:
-                item = Window(key, bearing, axis, x, header.fs, t0, index)
+                item = Window(key, bearing, axis, x, header.fs, t0, index, order_key=order_key)
                 if self.backpressure:
                     while not self._stop.is_set():
                         try:
@@ -527,7 +546,7 @@ class Daemon:
                     self._queue.put_nowait(item)
             except queue.Full:
                 self.counters["windows_dropped"] += 1
-                self._release(key, index, None, None)  # the hole must not hold back later windows
+                self._release(order_key, index, None, None)  # the hole must not hold back later windows
                 if self.counters["windows_dropped"] == 1:
                     log.warning("analysis cannot keep up: dropping windows (counted in status)")
 
@@ -609,7 +628,7 @@ class Daemon:
                     return
                 self._analyse_window(item)
             except Exception as exc:  # one bad window never kills the worker
-                self._release(item.key, item.index, None, None)
+                self._release(item.order_key, item.index, None, None)
                 self.counters["analysis_errors"] += 1
                 self.last_error = f"{type(exc).__name__}: {exc}"
                 if self.counters["analysis_errors"] == 1 or not isinstance(exc, BearingMonitorError):
@@ -623,18 +642,19 @@ class Daemon:
         if shaft_hz is None:
             raise BearingMonitorError(f"{w.key}: no shaft speed yet")
         prov = {"key": w.key, "window_start_ns": w.t0_ns, "window_end_ns": w.t_end_ns, "units": b.units}
+        args = (self.analyse, w.samples, w.fs, b.bearing_geometry, shaft_hz, prov, b.units, b.iso20816)
         if self._pool is not None:
-            d = self._pool.submit(self.analyse, w.samples, w.fs, b.bearing_geometry, shaft_hz, provenance=prov).result()
+            d, w.measures = self._pool.submit(_analyse_and_measure, *args).result()
         else:
-            d = self.analyse(w.samples, w.fs, b.bearing_geometry, shaft_hz, provenance=prov)
-        w.measures = measure(w.samples, w.fs, b.units, shaft_hz, b.iso20816)
+            d, w.measures = _analyse_and_measure(*args)
         if w.speed is not None:
             w.speed["shaft_hz"] = shaft_hz
         self.counters["windows_analysed"] += 1
-        self._release(w.key, w.index, w, d)
+        self._release(w.order_key, w.index, w, d)
 
     def _release(self, key: str, index: int, w: Window | None, d: Any) -> None:
-        """Hand results on in window order per channel, whichever worker finished first.
+        """Hand results on in window order per ``key`` (a channel, or all windows of a replay), whichever
+        worker finished first.
 
         With several analysis threads or processes, window k+1 may finish before window k; the alert state
         machine needs them in order (persistence counts consecutive windows). A dropped or failed window

@@ -18,10 +18,23 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--json", action="store_true", help="JSON lines: diagnoses and alerts")
     p.add_argument("--quiet", action="store_true", help="alerts only")
     p.add_argument("--publish", action="store_true", help="republish raw streams, diagnoses and alerts on zenoh")
-    p.add_argument("--workers", type=int, default=0,
-                   help="analysis worker processes (0: in this process; 2 uses both cores of a gateway)")
+    p.add_argument("--workers", type=int, default=None,
+                   help="analysis worker processes (default: one per core; 0: in this process). Diagnoses and "
+                        "alerts come out in the same order whatever the number")
     add_zenoh_flags(p, default_connect=False)
     p.set_defaults(func=run)
+
+
+def default_workers() -> int:
+    """Analysis processes of a replay by default: one per core (``os.sched_getaffinity``: the cores this
+    process may use), capped at 64; 0 (in this process) on one core, where a worker only adds the copying."""
+    import os
+
+    try:
+        cores = len(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        cores = os.cpu_count() or 1
+    return 0 if cores <= 1 else min(cores, 64)
 
 
 def replay_config(path: str, speed) -> dict:
@@ -65,10 +78,11 @@ def run(args: argparse.Namespace) -> int:
         data["transport"]["publish"] = zenoh_options(args, default_connect=False)
         if not (args.connect or args.listen):
             raise InputError("--publish needs --connect ENDPOINT or --listen ENDPOINT")
-    if not 0 <= args.workers <= 64:
-        raise InputError(f"--workers must be in [0, 64], got {args.workers}")
-    if args.workers:
-        data["limits"] = {"analysis_processes": args.workers}
+    workers = default_workers() if args.workers is None else args.workers
+    if not 0 <= workers <= 64:
+        raise InputError(f"--workers must be in [0, 64], got {workers}")
+    if workers:
+        data["limits"] = {"analysis_processes": workers}
     cfg = load_config(data=data, environ={})
 
     def on_event(kind: str, msg: dict) -> None:

@@ -137,6 +137,32 @@ def test_replay_gives_the_same_diagnoses_as_live(tmp_path):
     assert [m["state"] for k, m in replayed if k == "alert"] == ["alarm"]
 
 
+def test_replay_in_worker_processes_gives_the_in_thread_results_in_the_same_order(tmp_path):
+    """`replay --workers N` (analysis in N processes): the same diagnoses and alerts, in the same order,
+    as the analysis in the replay's own thread (results are released in the order the windows were cut)."""
+    import worker_analyses
+
+    run_live(tmp_path, "daemon-replay-workers")
+    from monitor.cli.replay import replay_config
+
+    def replay(processes):
+        data = replay_config(str(tmp_path / "rec"), "max")
+        data["limits"] = {"analysis_processes": processes}
+        out = []
+        d = Daemon(load_config(data=data, environ={}), analyse=worker_analyses.rms_analyse,
+                   on_event=lambda k, m: out.append((k, m.get("key", m.get("bearing")), m.get("window_start_ns"),
+                                                     m.get("fault"), m.get("confidence"), m.get("state"))),
+                   backpressure=True).start()
+        assert d.finished.wait(20)
+        d.drain()
+        d.stop()
+        return out
+
+    in_thread = replay(0)
+    assert len([e for e in in_thread if e[0] == "diagnosis"]) == 38
+    assert replay(2) == in_thread
+
+
 def test_overload_drops_windows_counted_and_ingest_does_not_wait(tmp_path):
     def slow(*a, **k):
         time.sleep(0.2)

@@ -1,0 +1,26 @@
+"""Analyses for tests that run the daemon's analysis in worker processes: a spawned worker unpickles the
+function by module name, so it must live in a module on sys.path (tests/, see conftest.py), not in a test
+file (pytest imports those with --import-mode=importlib)."""
+from __future__ import annotations
+
+import numpy as np
+from pydantic import BaseModel
+
+
+class RmsDiagnosis(BaseModel):
+    fault: str
+    confidence: float
+    severity: str
+    severity_index: float = 0.0
+    shaft_hz: float = 0.0
+    evidence: list = []
+    reason: str = ""
+
+
+def rms_analyse(samples, fs, geometry, shaft_hz, *, provenance=None):
+    """Deterministic stand-in: loud windows are 'outer_race', quiet ones 'healthy' (confidence from RMS)."""
+    rms = float(np.sqrt(np.mean(samples ** 2)))
+    if rms > 2.0:
+        return RmsDiagnosis(fault="outer_race", confidence=min(0.999, 0.9 + rms / 100), severity="high",
+                            severity_index=rms, shaft_hz=shaft_hz, reason=f"rms {rms:.3f}")
+    return RmsDiagnosis(fault="healthy", confidence=0.95, severity="none", shaft_hz=shaft_hz, reason=f"rms {rms:.3f}")

@@ -58,6 +58,59 @@ class Kurtogram:
         return 0.5 * (self.band_hz[0] + self.band_hz[1])
 
 
+_SIMD_ROWS = 4
+
+
+def _spectral_kurtosis_numpy(c: np.ndarray, rows: int) -> np.ndarray:
+    """SK = <|c|⁴>/<|c|²>² − 2 of the first ``rows`` rows of c (complex64, shape (≥rows, L)), shape (rows,).
+    |c|² in float32 as the transform, the moments accumulated in float64."""
+    c = c[:rows]
+    p = c.real * c.real + c.imag * c.imag
+    mean_p = p.mean(axis=1, dtype=np.float64)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.einsum("ij,ij->i", p, p, dtype=np.float64) / p.shape[1] / (mean_p * mean_p) - 2.0
+
+
+_SK_KERNEL = None
+
+
+def _spectral_kurtosis(c: np.ndarray, rows: int) -> np.ndarray:
+    """`_spectral_kurtosis_numpy` in one pass over c (numba; the numpy form makes 5 passes and 3 temporaries,
+    ~3x slower). The same float32 |c|² and float64 moments; only the order of the float64 sums differs
+    (sequential instead of pairwise): ~1e-13 relative (tested against the numpy form)."""
+    global _SK_KERNEL
+    if _SK_KERNEL is None:
+        try:
+            _SK_KERNEL = _compile_sk_kernel()
+        except ImportError:  # numba is a dependency; without it the numpy form is the same numbers
+            _SK_KERNEL = False
+    if _SK_KERNEL is False:
+        return _spectral_kurtosis_numpy(c, rows)
+    return _SK_KERNEL(c, rows)
+
+
+def _compile_sk_kernel():
+    from numba import njit
+
+    @njit(cache=True, nogil=True, error_model="numpy")
+    def kernel(c, rows):
+        length = c.shape[1]
+        out = np.empty(rows)
+        for i in range(rows):
+            s2 = 0.0
+            s4 = 0.0
+            for j in range(length):
+                v = c[i, j]
+                p = np.float64(np.float32(v.real * v.real) + np.float32(v.imag * v.imag))
+                s2 += p
+                s4 += p * p
+            mean_p = s2 / length
+            out[i] = s4 / length / (mean_p * mean_p) - 2.0
+        return out
+
+    return kernel
+
+
 def tree_levels(max_level: int) -> list[tuple[float, int]]:
     """(level, number of bands) of the fast kurtogram's 1/3-binary tree up to ``max_level``."""
     out = [(0.0, 1)]
@@ -93,12 +146,14 @@ def kurtogram_from_rfft(
         j0 = min(nb, int(math.ceil(min_low_hz / (m * df) - 1e-9))) if min_low_hz > 0 else 0
         if j0 >= nb:
             continue
-        bands = spec32[j0 * m: nb * m].reshape(nb - j0, m)
+        rows = nb - j0
+        bands = spec32[j0 * m: nb * m].reshape(rows, m)
+        if 2 <= rows < _SIMD_ROWS:
+            # pocketfft transforms ≥ 4 rows of complex64 together in SIMD lanes, 2-3 rows one by one; padding
+            # with zero rows is 2x faster for them and leaves each row's transform bit-identical (tested).
+            bands = np.concatenate([bands, np.zeros((_SIMD_ROWS - rows, m), dtype=np.complex64)])
         c = sfft.ifft(bands, n=sfft.next_fast_len(m), axis=1)
-        p = c.real * c.real + c.imag * c.imag
-        mean_p = p.mean(axis=1, dtype=np.float64)
-        with np.errstate(invalid="ignore", divide="ignore"):
-            sk = np.einsum("ij,ij->i", p, p, dtype=np.float64) / p.shape[1] / (mean_p * mean_p) - 2.0
+        sk = _spectral_kurtosis(c, rows)
         sk = np.concatenate([np.full(j0, np.nan), np.where(np.isfinite(sk), sk, np.nan)])
         levels.append(level)
         sks.append(sk)

@@ -39,8 +39,9 @@ def add_data_arguments(p: argparse.ArgumentParser, *, data_default: list[str] | 
     p.add_argument("--kinds", default="svm,mlp,forest", help="classifiers of the ensemble (default all three)")
     p.add_argument("--features", default="envelope",
                    help="feature set: envelope, envelope+time, dimensionless, all (default envelope)")
-    p.add_argument("--window-s", type=float, default=2.0,
-                   help="window length in s (default 2: 0.5 Hz resolution; docs/classifiers.md compares 1 s)")
+    p.add_argument("--window-s", type=float, default=1.0,
+                   help="window length in s (default 1: the daemon's analysis window, so the shipped model "
+                        "sees what it was trained on; docs/classifiers.md compares 2 s)")
     p.add_argument("--hop-s", type=float, default=0.25,
                    help="hop between windows of a --data recording in s (default 0.25: overlapping windows "
                         "of one recording stay in one split group)")

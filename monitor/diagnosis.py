@@ -191,7 +191,6 @@ class EnvelopeAssessor:
     def __call__(self, ctx: AnalysisContext) -> Assessment:
         cfg = ctx.config
         f = ctx.freqs
-        line_db = 20.0 * math.log10(cfg.line_snr)
         values = {"bpfo": f.bpfo, "bpfi": f.bpfi, "two_bsf": f.two_bsf, "ftf": f.ftf, "shaft_hz": ctx.shaft_hz}
         scores: dict[str, float] = {}
         evidence: list[Evidence] = []
@@ -204,51 +203,78 @@ class EnvelopeAssessor:
             )
             for fault, key, sb_key, sb_tag in _FAMILIES
         }
-        # Explaining away: fault lines are modulated by the shaft (h·f ± j·fr, Randall & Antoni 2011 §2.2),
-        # and on a 6205 BPFO + fr = 4.58 fr lies within 3 % of 2·BSF = 4.71 fr, 3·BPFO = 10.75 fr within
-        # 0.7 % of 2·BPFI = 10.83 fr. A line that coincides with the structure h·f1 ± j·fr (h ≤ harmonics+1,
-        # |j| ≤ 2) of another family whose fundamental cleared the gate with a higher SNR is credited to that
-        # family only; a family whose fundamental is explained away is dropped.
-        gate = {k: m.harmonics[0].snr for k, m in matches.items() if m.harmonics[0].snr >= cfg.gate_snr}
-        structure = {
-            k: np.array([h * matches[k].harmonics[0].found_hz + j * ctx.shaft_hz
-                         for h in range(1, cfg.harmonics + 2) for j in range(-2, 3)])
-            for k in gate
-        }
-        explain_tol = 2.0 * ctx.ses.resolution_hz
         detected: set[str] = set()
-        for fault, key, sb_key, sb_tag in _FAMILIES:
-            m = matches[fault]
-            own = m.harmonics[0].snr
-            rivals = [structure[k] for k, snr in gate.items() if k != fault and snr > own]
-            explained: list[str] = []
-
-            def free(ln: Line) -> bool:
-                hit = any(np.any(np.abs(r - ln.found_hz) <= explain_tol) for r in rivals)
-                if hit:
-                    explained.append(ln.name)
-                return not hit
-
-            if rivals and not free(m.harmonics[0]):
-                harmonics, sidebands = (), ()
-            else:
-                harmonics = m.harmonics[:1] + tuple(ln for ln in m.harmonics[1:] if free(ln))
-                sidebands = tuple(ln for ln in m.sidebands if free(ln))
-            gated = bool(harmonics) and harmonics[0].snr >= cfg.gate_snr
-            e_db = _excess(harmonics, line_db) + cfg.sideband_weight * _excess(sidebands, line_db)
-            if not gated:
-                e_db = min(e_db, _excess(harmonics[:1], line_db))  # only the (weak) fundamental counts
-            notes[fault] = {"evidence_db": round(e_db, 2), "slip": round(m.slip, 4), "gated": gated,
-                            "explained_away": explained}
-            z = (e_db - cfg.detect_db) / cfg.db_per_nat
+        explained = explain_families(matches, ctx.shaft_hz, ctx.ses.resolution_hz, cfg)
+        for fault, *_ in _FAMILIES:
+            fe = explained[fault]
+            notes[fault] = {"evidence_db": round(fe.evidence_db, 2), "slip": round(matches[fault].slip, 4),
+                            "gated": fe.gated, "explained_away": list(fe.explained_away)}
+            z = (fe.evidence_db - cfg.detect_db) / cfg.db_per_nat
             if fault == "cage" and detected:
                 z = min(z, -cfg.detect_db / cfg.db_per_nat)
             scores[fault] = z
             if z > 0:
                 detected.add(fault)
-            evidence.extend(_as_evidence(FamilyMatch(m.name, m.expected_hz, harmonics, sidebands), fault, cfg.line_snr)
-                            if harmonics else [])
+            evidence.extend(_as_evidence(fe.match, fault, cfg.line_snr) if fe.match.harmonics else [])
         return Assessment(assessor=self.name, version=self.version, scores=scores, evidence=evidence, notes=notes)
+
+
+@dataclass(frozen=True)
+class FamilyEvidence:
+    """One family's lines after explaining away (`explain_families`) and its evidence in dB."""
+
+    match: FamilyMatch  # the lines that count (no harmonics if the fundamental itself was explained away)
+    explained_away: tuple[str, ...]
+    gated: bool  # the fundamental cleared ``gate_snr``
+    evidence_db: float
+
+
+def explain_families(matches: dict[str, FamilyMatch], shaft_hz: float, resolution_hz: float,
+                     cfg: DiagnosisConfig) -> dict[str, FamilyEvidence]:
+    """Each family's evidence (dB) from its matched lines, with lines shared between families explained away.
+
+    Evidence E = Σ max(0, SNR_dB − line_dB) over the harmonics + ``sideband_weight`` · the same over the
+    sidebands; a family whose fundamental does not clear ``gate_snr`` counts its fundamental only.
+
+    Explaining away: fault lines are modulated by the shaft (h·f ± j·fr, Randall & Antoni 2011 §2.2),
+    and on a 6205 BPFO + fr = 4.58 fr lies within 3 % of 2·BSF = 4.71 fr, 3·BPFO = 10.75 fr within
+    0.7 % of 2·BPFI = 10.83 fr. A line that coincides (within 2 resolution bins) with the structure
+    h·f1 ± j·fr (h ≤ harmonics+1, |j| ≤ 2) of another family whose fundamental cleared the gate with a
+    higher SNR is credited to that family only; a family whose fundamental is explained away is dropped.
+    Used by `EnvelopeAssessor` and by `monitor.bandscan`.
+    """
+    line_db = 20.0 * math.log10(cfg.line_snr)
+    gate = {k: m.harmonics[0].snr for k, m in matches.items() if m.harmonics[0].snr >= cfg.gate_snr}
+    structure = {
+        k: np.array([h * matches[k].harmonics[0].found_hz + j * shaft_hz
+                     for h in range(1, cfg.harmonics + 2) for j in range(-2, 3)])
+        for k in gate
+    }
+    explain_tol = 2.0 * resolution_hz
+    out: dict[str, FamilyEvidence] = {}
+    for fault, m in matches.items():
+        own = m.harmonics[0].snr
+        rivals = [structure[k] for k, snr in gate.items() if k != fault and snr > own]
+        explained: list[str] = []
+
+        def free(ln: Line) -> bool:
+            hit = any(np.any(np.abs(r - ln.found_hz) <= explain_tol) for r in rivals)
+            if hit:
+                explained.append(ln.name)
+            return not hit
+
+        if rivals and not free(m.harmonics[0]):
+            harmonics, sidebands = (), ()
+        else:
+            harmonics = m.harmonics[:1] + tuple(ln for ln in m.harmonics[1:] if free(ln))
+            sidebands = tuple(ln for ln in m.sidebands if free(ln))
+        gated = bool(harmonics) and harmonics[0].snr >= cfg.gate_snr
+        e_db = _excess(harmonics, line_db) + cfg.sideband_weight * _excess(sidebands, line_db)
+        if not gated:
+            e_db = min(e_db, _excess(harmonics[:1], line_db))  # only the (weak) fundamental counts
+        out[fault] = FamilyEvidence(FamilyMatch(m.name, m.expected_hz, harmonics, sidebands), tuple(explained),
+                                    gated, float(e_db))
+    return out
 
 
 def _excess(lines: Sequence[Line], line_db: float) -> float:

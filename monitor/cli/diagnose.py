@@ -20,6 +20,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="tachometer channel of the same file (name or index): the speed profile; a varying "
                         "speed is then analysed in the order domain (monitor.order_diagnosis)")
     p.add_argument("--ppr", type=int, default=1, help="tacho pulses per revolution (default 1)")
+    p.add_argument("--band-scan", action="store_true",
+                   help="also show where each defect family is strongest: its evidence in every band of a "
+                        "fixed tree against decoy families (monitor.bandscan; constant speed only)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=run)
 
@@ -53,11 +56,28 @@ def run(args: argparse.Namespace) -> int:
     if d.fault == "unknown":
         # A flat or clipped sensor is a problem with the input, not a verdict on the bearing.
         raise InputError(f"{args.path} [{rec.channel}]: {d.reason}")
+    scan = None
+    if args.band_scan:
+        from monitor.bandscan import band_scan
+
+        if "order_domain" in d.provenance:
+            raise InputError("--band-scan needs a constant speed; this record was analysed in the order domain")
+        scan = band_scan(rec.samples, rec.fs, geometry, d.shaft_hz_given)
     if args.json:
-        print_json(d.model_dump(mode="json"))
+        print_json({**d.model_dump(mode="json"), **({"band_scan": scan.to_json()} if scan else {})})
         return 0
     print(summary(d, f"{rec.source} [{rec.channel}], {rec.fs:g} Hz, {rec.samples.size / rec.fs:.3g} s, {geometry.name}"))
+    if scan is not None:
+        print("\n" + scan_text(scan))
     return 0
+
+
+def scan_text(scan) -> str:
+    """The band scan for people: each family's best band against the decoys' best."""
+    rows = [(b.family, f"{b.band_hz[0]:.0f}-{b.band_hz[1]:.0f}", f"{b.evidence_db:.1f}", f"{b.fundamental_snr_db:.1f}",
+             "yes" if b.evidence_db > scan.decoy_db else "no") for b in scan.best]
+    return (f"band scan ({len(scan.bands_hz)} bands; decoy families reach {scan.decoy_db:.1f} dB):\n"
+            + table(rows, ["family", "best band Hz", "evidence dB", "fundamental dB", "above decoys"]))
 
 
 def summary(d, header: str) -> str:

@@ -38,9 +38,13 @@ def rsm(units: str = "m/s^2"):
 
 
 def warm_up() -> None:
-    """Load every model now (worker start-up), so that the first window is not the slow one."""
+    """Load every model and compiled kernel now (worker start-up), so that the first window is not the slow
+    one."""
+    from monitor.dsp import kurtogram
+
     classifier()
     rsm()
+    kurtogram.warm_up()
 
 
 def analyse_window(samples: np.ndarray, fs: float, geometry, shaft_hz: float, *, units: str = "m/s^2",

@@ -15,7 +15,9 @@
   the time from the window's end (the wall clock of its last sample) to the arrival of its diagnosis in a
   third process (the alert of a window takes the same path one state-machine step later).
 - ``replay_realtime_factor``: `bearing-monitor replay` code path (MCAP reader → daemon → full diagnosis,
-  1 s windows, 50 % overlap) on 60 s of one 25.6 kHz rig channel: signal seconds per wall second.
+  1 s windows, 50 % overlap) on 60 s of one 25.6 kHz rig channel: signal seconds per wall second, with the
+  CLI's default analysis processes (one per core), their one-off start-up excluded (printed);
+  ``replay_realtime_factor_in_thread``: the same with ``--workers 0`` (analysis in the replay's thread).
 - ``*_envelope_only``: the same two with the analysis reduced to the envelope part of the pipeline, so that
   one run shows what the response surface and the classifiers cost on the way to an alert.
 """
@@ -239,15 +241,19 @@ def _latency(progress, analyse=None, label="fused") -> float:
     return p99
 
 
-def _replay(progress, analyse=None, label="fused") -> float:
+def _replay(progress, analyse=None, label="fused", workers: int | None = None) -> float:
+    """Replay speed of `bearing-monitor replay` (``workers`` analysis processes, default as the CLI: one per
+    core). Timed from the started daemon (its worker processes spawned and their models loaded: a one-off
+    cost of ~1-2 s per replay, reported apart) to the last window analysed."""
     from monitor import wire
-    from monitor.cli.replay import replay_config
+    from monitor.cli.replay import default_workers, replay_config
     from monitor.config import load_config
     from monitor.daemon import Daemon
     from monitor.recording import Recorder
     from simulator.defects import Defect
     from simulator.rig import Rig
 
+    workers = default_workers() if workers is None else workers
     seconds, fs = 60, 25_600.0
     rig = Rig(defects=[Defect(kind="outer")], rpm=5000, fs=fs, sensor=True)
     with tempfile.TemporaryDirectory() as tmp:
@@ -259,17 +265,21 @@ def _replay(progress, analyse=None, label="fused") -> float:
             for s in range(seconds * 10):
                 b = rig.read(2560)
                 rec.write_raw("plant/bench/m/b/accel/x", wire.encode_array(b.accel_ms2[:, 0], fs, 10**18 + s * 10**8, s))
-        cfg = load_config(data=replay_config(tmp, "max"), environ={})
-        d = Daemon(cfg, backpressure=True, analyse=analyse)
-        t = time.perf_counter()
+        data = replay_config(tmp, "max")
+        if workers:
+            data["limits"] = {"analysis_processes": workers}
+        d = Daemon(load_config(data=data, environ={}), backpressure=True, analyse=analyse)
+        t_start = time.perf_counter()
         d.start()
+        t = time.perf_counter()
         d.finished.wait(120)
         d.drain()
         dt = time.perf_counter() - t
         d.stop()
     factor = seconds / dt
-    progress(f"replay ({label}): {seconds} s of one 25.6 kHz channel, {d.counters['windows_analysed']} windows in {dt:.2f} s "
-             f"({factor:.0f}x real time)")
+    progress(f"replay ({label}, {workers or 'no'} worker processes): {seconds} s of one 25.6 kHz channel, "
+             f"{d.counters['windows_analysed']} windows in {dt:.2f} s ({factor:.0f}x real time) after a start-up "
+             f"of {t - t_start:.2f} s")
     return factor
 
 
@@ -286,6 +296,7 @@ def run(progress) -> dict[str, float]:
     out.update(_ingest_live(progress))
     out["alert_latency_p99_ms"] = _latency(progress)
     out["replay_realtime_factor"] = _replay(progress)
+    out["replay_realtime_factor_in_thread"] = _replay(progress, workers=0)
     # The same two with the envelope part alone, in the same run: what the models cost.
     out["alert_latency_p99_ms_envelope_only"] = _latency(progress, _envelope_only, "envelope only")
     out["replay_realtime_factor_envelope_only"] = _replay(progress, _envelope_only, "envelope only")

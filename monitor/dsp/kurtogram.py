@@ -89,6 +89,12 @@ def _spectral_kurtosis(c: np.ndarray, rows: int) -> np.ndarray:
     return _SK_KERNEL(c, rows)
 
 
+def warm_up() -> None:
+    """Load (or compile) the spectral-kurtosis kernel now: a worker process calls this at start-up so
+    that its first window does not pay numba's import and cache load (~0.5 s)."""
+    _spectral_kurtosis(np.zeros((1, 16), dtype=np.complex64), 1)
+
+
 def _compile_sk_kernel():
     from numba import njit
 

@@ -109,7 +109,22 @@ def local_floor(freqs_hz: np.ndarray, amplitude: np.ndarray, f_hz: float, half_w
     ring = np.concatenate([amplitude[lo:glo], amplitude[ghi:hi]])
     if ring.size < 4:
         return float("nan")
-    return float(np.median(ring))
+    return _median(ring)
+
+
+def _median(a: np.ndarray) -> float:
+    """``np.median`` of a 1-D array it may reorder, bit-identical (the same partition and (a + b)/2 of the
+    two middle values), without its generic axis/NaN wrapper: ~5x faster for the few hundred bins of a
+    floor, which `match_family` takes for every line."""
+    n = a.size
+    if np.isnan(a).any():
+        return float("nan")
+    h = n // 2
+    if n % 2:
+        a.partition(h)
+        return float(a[h])
+    a.partition((h - 1, h))
+    return float((a[h - 1] + a[h]) / 2.0)
 
 
 def peak_near(freqs_hz: np.ndarray, amplitude: np.ndarray, f_hz: float, tol_hz: float) -> tuple[float, float]:

@@ -153,12 +153,15 @@ def kurtogram_from_rfft(
         if j0 >= nb:
             continue
         rows = nb - j0
-        bands = spec32[j0 * m: nb * m].reshape(rows, m)
-        if 2 <= rows < _SIMD_ROWS:
-            # pocketfft transforms ≥ 4 rows of complex64 together in SIMD lanes, 2-3 rows one by one; padding
-            # with zero rows is 2x faster for them and leaves each row's transform bit-identical (tested).
-            bands = np.concatenate([bands, np.zeros((_SIMD_ROWS - rows, m), dtype=np.complex64)])
-        c = sfft.ifft(bands, n=sfft.next_fast_len(m), axis=1)
+        length = sfft.next_fast_len(m)
+        # pocketfft transforms complex64 rows 4 at a time in SIMD lanes and the rows left over one by one
+        # (~3x slower each): zero rows up to a multiple of 4 make levels with 2-3, 7, 11, 15, 23 ... bands
+        # 1.2-2x faster and leave each row's transform bit-identical (tested). The buffer holds the zero
+        # padding to the fast length too, so the transform runs in place.
+        padded = -(-rows // _SIMD_ROWS) * _SIMD_ROWS if rows >= 2 and _SIMD_ROWS else rows
+        buf = np.zeros((padded, length), dtype=np.complex64)
+        buf[:rows, :m] = spec32[j0 * m: nb * m].reshape(rows, m)
+        c = sfft.ifft(buf, axis=1, overwrite_x=True)
         sk = _spectral_kurtosis(c, rows)
         sk = np.concatenate([np.full(j0, np.nan), np.where(np.isfinite(sk), sk, np.nan)])
         levels.append(level)

@@ -21,11 +21,12 @@ def test_one_pass_spectral_kurtosis_equals_the_numpy_form(rows, length):
 
 def test_zero_rows_leave_each_row_of_the_batched_transform_unchanged():
     rng = np.random.default_rng(0)
-    for rows, m in [(2, 8533), (3, 6400)]:
+    for rows, m in [(2, 8533), (3, 6400), (7, 3200), (23, 1066)]:
         a = (rng.normal(size=(rows, m)) + 1j * rng.normal(size=(rows, m))).astype(np.complex64)
-        padded = np.concatenate([a, np.zeros((kg._SIMD_ROWS - rows, m), dtype=np.complex64)])
         n = sfft.next_fast_len(m)
-        assert np.array_equal(sfft.ifft(padded, n=n, axis=1)[:rows], sfft.ifft(a, n=n, axis=1))
+        padded = np.zeros((-(-rows // kg._SIMD_ROWS) * kg._SIMD_ROWS, n), dtype=np.complex64)
+        padded[:rows, :m] = a
+        assert np.array_equal(sfft.ifft(padded, axis=1, overwrite_x=True)[:rows], sfft.ifft(a, n=n, axis=1))
 
 
 def test_kurtogram_of_an_impulsive_band_is_unchanged_by_the_kernels(monkeypatch):

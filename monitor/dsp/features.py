@@ -32,7 +32,7 @@ from fractions import Fraction
 
 import numpy as np
 from scipy import fft as sfft
-from scipy import signal, stats
+from scipy import signal
 
 from monitor.dsp.envelope import ses_from_rfft
 from monitor.dsp.kurtogram import kurtogram_from_rfft
@@ -152,9 +152,22 @@ def time_features(x: np.ndarray) -> np.ndarray:
     mean_abs = float(a.mean())
     if rms <= 1e-12 * max(peak, 1e-300) or mean_abs <= 0:
         raise InputError("flat window: zero variance, no features can be computed")
-    kurt = float(stats.kurtosis(y, fisher=False, bias=True))
-    skew = float(stats.skew(y, bias=True))
-    return np.array([rms, peak, peak / rms, kurt, skew, rms / mean_abs, peak / mean_abs])
+    m2, m3, m4 = _central_moments(y)
+    return np.array([rms, peak, peak / rms, m4 / (m2 * m2), m3 / m2**1.5, rms / mean_abs, peak / mean_abs])
+
+
+def _central_moments(x: np.ndarray) -> tuple[float, float, float]:
+    """Biased 2nd, 3rd and 4th central moments of ``x`` (what ``scipy.stats.kurtosis(bias=True)`` and
+    ``skew`` divide): the same sums, without scipy.stats' per-call argument handling (~0.3 ms a call)."""
+    d = x - x.mean()
+    d2 = d * d
+    return float(d2.mean()), float((d2 * d).mean()), float((d2 * d2).mean())
+
+
+def pearson_kurtosis(x: np.ndarray) -> float:
+    """m4 / m2² of ``x`` (3 for a Gaussian; ``scipy.stats.kurtosis(x, fisher=False)``)."""
+    m2, _, m4 = _central_moments(np.asarray(x, dtype=float))
+    return m4 / (m2 * m2) if m2 > 0 else float("nan")
 
 
 def octave_power_fractions(x: np.ndarray) -> np.ndarray:
@@ -164,7 +177,12 @@ def octave_power_fractions(x: np.ndarray) -> np.ndarray:
     rfft; the residue below the last band is left out, so the fractions sum to ≤ 1.
     """
     y = np.asarray(x, dtype=float)
-    p = np.abs(sfft.rfft(y - y.mean())) ** 2
+    return _octave_fractions(sfft.rfft(y - y.mean()))
+
+
+def _octave_fractions(spectrum: np.ndarray) -> np.ndarray:
+    """`octave_power_fractions` from the rfft of the mean-removed window (computed once per window)."""
+    p = np.abs(spectrum) ** 2
     total = p[1:].sum()
     n_bins = p.size - 1
     out = np.empty(N_OCTAVES)
@@ -267,11 +285,11 @@ def extract_features(x: np.ndarray, fs: float, geometry: BearingGeometry, shaft_
         mods[fam] = m.harmonics[0].amplitude / dc
     env += [math.log10(max(mods[f], 1e-12)) for f in MOD_INDEX_FAMILIES]
     # Peakiness of the envelope spectrum as a whole: many strong lines of any family raise it.
-    env.append(math.log10(max(float(stats.kurtosis(ses.amplitude, fisher=False)), 1e-12)))
+    env.append(math.log10(max(pearson_kurtosis(ses.amplitude), 1e-12)))
     kg = kurtogram_from_rfft(spec, n, fa, max_level=KURTOGRAM_LEVEL,
                              min_bandwidth_hz=KURTOGRAM_BAND_FACTOR * (freqs.bpfi + shaft_hz))
     kgf = [math.log10(1.0 + max(kg.max_sk, 0.0)), kg.center_hz / fa, (kg.band_hz[1] - kg.band_hz[0]) / fa]
-    values = np.concatenate([tf, np.asarray(env), kgf, octave_power_fractions(y)])
+    values = np.concatenate([tf, np.asarray(env), kgf, _octave_fractions(spec)])
     if not np.all(np.isfinite(values)):
         raise InputError("features are not finite (degenerate window)")
     return FeatureVector(values=values, names=feature_names())

@@ -118,3 +118,18 @@ def test_refuses_bad_windows():
         extract_features(np.ones(x.size), FS, GEOM, SHAFT_HZ)
     with pytest.raises(InputError, match="below the feature analysis rate"):
         extract_features(x, 1000.0, GEOM, SHAFT_HZ)
+
+
+def test_moments_agree_with_scipy_stats():
+    # time_features and the envelope kurtosis use their own central moments (scipy.stats' argument
+    # handling cost ~1 ms a window); the same sums, so equal to scipy's to rounding (1e-12 relative).
+    from scipy import stats
+
+    from monitor.dsp.features import pearson_kurtosis, time_features
+
+    rng = np.random.default_rng(3)
+    for x in (rng.standard_normal(12000), rng.exponential(size=5000) ** 2, np.sin(np.arange(4000) * 0.01)):
+        tf = time_features(x)
+        assert tf[3] == pytest.approx(stats.kurtosis(x, fisher=False, bias=True), rel=1e-12)
+        assert tf[4] == pytest.approx(stats.skew(x, bias=True), rel=1e-12, abs=1e-12)
+        assert pearson_kurtosis(x) == pytest.approx(stats.kurtosis(x, fisher=False), rel=1e-12)

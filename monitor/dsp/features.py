@@ -29,6 +29,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from fractions import Fraction
+from functools import lru_cache
 
 import numpy as np
 from scipy import fft as sfft
@@ -135,7 +136,19 @@ def to_analysis_rate(x: np.ndarray, fs: float) -> np.ndarray:
         return np.asarray(x, dtype=float)
     if abs(float(ratio) - ANALYSIS_FS / fs) > 1e-6 * ANALYSIS_FS / fs:
         raise InputError(f"sample rate {fs:g} Hz has no small rational ratio to {ANALYSIS_FS:g} Hz")
-    return signal.resample_poly(np.asarray(x, dtype=float), ratio.numerator, ratio.denominator)
+    return signal.resample_poly(np.asarray(x, dtype=float), ratio.numerator, ratio.denominator,
+                                window=_antialias_fir(ratio.numerator, ratio.denominator))
+
+
+@lru_cache(maxsize=8)
+def _antialias_fir(up: int, down: int) -> np.ndarray:
+    """The low-pass `scipy.signal.resample_poly` designs for ``up/down`` by default (Kaiser β = 5, cut-off
+    at 1/max(up, down) of Nyquist, 20·max(up, down) + 1 taps), designed once: the design cost ~0.35 ms a
+    window, and resample_poly given these coefficients computes exactly what it computes without them."""
+    m = max(up, down)
+    h = signal.firwin(2 * 10 * m + 1, 1.0 / m, window=("kaiser", 5.0))
+    h.setflags(write=False)
+    return h
 
 
 def time_features(x: np.ndarray) -> np.ndarray:

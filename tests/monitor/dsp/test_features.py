@@ -133,3 +133,14 @@ def test_moments_agree_with_scipy_stats():
         assert tf[3] == pytest.approx(stats.kurtosis(x, fisher=False, bias=True), rel=1e-12)
         assert tf[4] == pytest.approx(stats.skew(x, bias=True), rel=1e-12, abs=1e-12)
         assert pearson_kurtosis(x) == pytest.approx(stats.kurtosis(x, fisher=False), rel=1e-12)
+
+
+def test_resampling_with_the_cached_filter_is_scipys_default():
+    # to_analysis_rate hands resample_poly the filter it would design itself: bit-identical output.
+    from scipy import signal
+
+    from monitor.dsp.features import to_analysis_rate
+
+    x = np.random.default_rng(4).standard_normal(51200)
+    np.testing.assert_array_equal(to_analysis_rate(x, 51200.0), signal.resample_poly(x, 15, 64))
+    np.testing.assert_array_equal(to_analysis_rate(x[:48000], 48000.0), signal.resample_poly(x[:48000], 1, 4))

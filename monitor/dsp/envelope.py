@@ -110,12 +110,15 @@ def ses_from_rfft(
     c = sfft.ifft(spectrum[i0:i1], length) * (2.0 * length / n)
     e = c.real * c.real + c.imag * c.imag
     dc = float(e.mean())
-    w = _hann(length)
+    w, w_sum = _hann(length)
     pad = 2 * length
-    amp = np.abs(sfft.rfft((e - dc) * w, pad)) * (2.0 / w.sum())
-    freqs = np.arange(amp.size) * (df / 2.0)
-    keep = int(min(amp.size, math.floor(f_max / (df / 2.0)) + 2))
-    return EnvelopeSpectrum(freqs[:keep], amp[:keep], dc, (i0 * df, (i1 - 1) * df), df)
+    spec = sfft.rfft((e - dc) * w, pad)
+    # Only the bins up to f_max are kept: magnitudes and frequencies of those alone (elementwise, the same
+    # numbers as computing all and cutting).
+    keep = int(min(spec.size, math.floor(f_max / (df / 2.0)) + 2))
+    amp = np.abs(spec[:keep]) * (2.0 / w_sum)
+    freqs = np.arange(keep) * (df / 2.0)
+    return EnvelopeSpectrum(freqs, amp, dc, (i0 * df, (i1 - 1) * df), df)
 
 
 def squared_envelope_spectrum(
@@ -159,16 +162,16 @@ def squared_envelope(x: np.ndarray, fs: float, band_hz: tuple[float, float] | No
     return c.real * c.real + c.imag * c.imag
 
 
-_HANN: dict[int, np.ndarray] = {}
+_HANN: dict[int, tuple[np.ndarray, float]] = {}
 
 
-def _hann(length: int) -> np.ndarray:
-    """Periodic Hann window, cached (a few sizes recur: one per window length and band width)."""
-    w = _HANN.get(length)
-    if w is None:
+def _hann(length: int) -> tuple[np.ndarray, float]:
+    """Periodic Hann window and its sum, cached (a few sizes recur: one per window length and band width)."""
+    hit = _HANN.get(length)
+    if hit is None:
         w = 0.5 - 0.5 * np.cos(2.0 * np.pi * np.arange(length) / length)
         w.flags.writeable = False
         if len(_HANN) > 64:
             _HANN.clear()
-        _HANN[length] = w
-    return w
+        hit = _HANN[length] = (w, float(w.sum()))
+    return hit

@@ -230,8 +230,6 @@ def refine_frequency(
     h = np.arange(1, hmax + 1, dtype=float)
     n_grid = int(2 * math.ceil(tolerance * f0_hz * hmax / (0.5 * step))) + 1
     scales = np.linspace(1.0 - tolerance, 1.0 + tolerance, n_grid)
-    # A running max over ±1 bin makes the comb insensitive to where between bins a line falls.
-    amp3 = np.maximum(np.maximum(amplitude, np.roll(amplitude, 1)), np.roll(amplitude, -1))
     if floor is None:
         floors = np.array([
             local_floor(freqs_hz, amplitude, k * f0_hz, max(20 * step, 0.3 * f0_hz), tolerance * k * f0_hz + 2 * step)
@@ -242,8 +240,12 @@ def refine_frequency(
     floors = np.where(np.isfinite(floors) & (floors > 0), floors, np.nan)
     pos = np.rint(np.outer(scales, h) * f0_hz / step).astype(int)
     pos = np.clip(pos, 0, amplitude.size - 1)
+    # A running max over ±1 bin makes the comb insensitive to where between bins a line falls; taken at
+    # the comb's positions only (wrapping at the ends as np.roll would), not over the whole spectrum.
+    a = np.asarray(amplitude)
+    amp3 = np.maximum(np.maximum(a[pos], a.take(pos - 1, mode="wrap")), a.take(pos + 1, mode="wrap"))
     with np.errstate(divide="ignore", invalid="ignore"):
-        ratio = amp3[pos] / floors[None, :]
+        ratio = amp3 / floors[None, :]
         score = np.nansum(np.log(np.maximum(ratio, 1e-12)), axis=1)
     # The ±1-bin max makes the score flat over a small plateau of scales: take its centre, not its edge.
     top = np.flatnonzero(score >= score.max() - 1e-9)

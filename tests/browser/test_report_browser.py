@@ -28,8 +28,9 @@ def test_report_is_self_contained(report_file):
     text = report_file.read_text()
     # No network fetches: every image is inline and nothing references http(s) resources.
     assert "src=\"http" not in text and "href=\"http" not in text and "<link" not in text
-    # SES, kurtogram, raw spectrum, waveform, spectrogram.
-    assert text.count("data:image/png;base64,") >= 5
+    # SES, kurtogram, band scan, raw spectrum, waveform, spectrogram.
+    assert text.count("data:image/png;base64,") >= 6
+    assert 'id="bandscan-0"' in text
 
 
 def test_report_renders_in_chromium(page, report_file, screenshot_dir):

@@ -131,6 +131,7 @@ def save_classifier(model: Any, path: str | Path, *, data: dict, metrics: dict, 
     stem = card_file.name[: -len(".card.json")]
     model_file = card_file.with_name(stem + ".skops")
     card_file.parent.mkdir(parents=True, exist_ok=True)
+    _drop_fast_paths(model)
     _slim(model)
     # Deflate: the skops schema is verbose JSON that compresses ~25×.
     sio.dump(model, model_file, compression=zipfile.ZIP_DEFLATED, compresslevel=9)
@@ -480,6 +481,21 @@ class FastPredictor:
         m, cols, _ = self.members[0]
         z = np.abs(np.median(X[:, cols], axis=0) - m.train_median_) / m.train_scale_
         return float(np.mean(z > sigma))
+
+
+_FAST_ATTRIBUTES = ("predict_proba", "member_proba", "out_of_range_fraction", "fast_predictor_")
+
+
+def _drop_fast_paths(model: Any) -> None:
+    """Remove what `load_classifier` attached to a model (instance-level fast methods, not estimator
+    state), so that a loaded model saves as what was trained: skops would refuse the bound methods."""
+    objs = [model, *getattr(model, "members_", [])]
+    for member in getattr(model, "members_", [model]):
+        for cc in getattr(getattr(member, "model_", None), "calibrated_classifiers_", []):
+            objs += [step for _, step in getattr(cc.estimator, "steps", [(None, cc.estimator)])]
+    for obj in objs:
+        for attr in _FAST_ATTRIBUTES:
+            vars(obj).pop(attr, None)
 
 
 def predict_without_validation(model: Any) -> bool:

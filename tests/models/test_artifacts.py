@@ -200,3 +200,16 @@ def test_shipped_artifact_predicts_on_the_fast_path_bit_identically():
     ref, got = _sklearn_member_proba(model, X), model.member_proba(X)
     for kind in ref:
         assert np.array_equal(got[kind], ref[kind]), kind
+
+
+def test_a_loaded_model_saves_again_without_its_fast_paths(tmp_path, fitted):
+    """load_classifier attaches fast methods to the instance; saving that model again stores the
+    estimator as trained (skops would refuse bound methods) and it loads with the same probabilities."""
+    model, X = fitted
+    save_classifier(model, tmp_path / "a", data={}, metrics={})
+    loaded, _ = load_classifier(tmp_path / "a")
+    assert hasattr(loaded, "fast_predictor_")
+    before = loaded.predict_proba(X)
+    save_classifier(loaded, tmp_path / "b", data={}, metrics={})
+    again, _ = load_classifier(tmp_path / "b")
+    assert np.array_equal(again.predict_proba(X), before)

@@ -123,8 +123,12 @@ class ClassifierAssessor:
             dur = ctx.x.size / ctx.fs
             # A record shorter than the training window (but long enough for the features) is one window.
             w_s = want if dur >= want else max(dur, min_window_s(ctx.geometry, ctx.shaft_hz))
-            X = np.vstack([extract_features(w, ctx.fs, ctx.geometry, ctx.shaft_hz).values
-                           for w in windows_of(rec, w_s, 0.5 * w_s)])
+            windows = windows_of(rec, w_s, 0.5 * w_s)
+            # One window that is the whole record (the daemon's case): the diagnosis's rfft of it is the
+            # features' rfft too.
+            whole = len(windows) == 1 and windows[0].size == ctx.x.size
+            X = np.vstack([extract_features(w, ctx.fs, ctx.geometry, ctx.shaft_hz,
+                                            spectrum=ctx.spectrum if whole else None).values for w in windows])
         except InputError as exc:
             return Assessment(assessor=self.name, version=self.version, scores={},
                               notes={"applicable": False, "reasons": [str(exc)]})

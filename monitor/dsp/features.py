@@ -1,9 +1,11 @@
 """Named, versioned feature vectors of one vibration window: the ONE path shared by training and the live pipeline.
 
-Every window is first brought to the analysis rate `ANALYSIS_FS` (12 kHz, polyphase resampling with a
-Kaiser anti-alias filter, `scipy.signal.resample_poly`) so that every feature means the same at any
-recording rate: a kurtosis or an octave-band fraction of a 48 kHz record would otherwise see 4× the
-bandwidth of a 12 kHz one. Rates below `ANALYSIS_FS` are refused.
+Every window is first brought to the analysis rate `ANALYSIS_FS` (12 kHz) so that every feature means
+the same at any recording rate: a kurtosis or an octave-band fraction of a 48 kHz record would otherwise
+see 4× the bandwidth of a 12 kHz one. The resampling is spectral (`to_analysis_rate`: the window's rfft
+cut at 6 kHz, an ideal anti-alias low-pass), so the live pipeline hands in the rfft the diagnosis has
+already taken of the same window instead of filtering the signal again. Rates below `ANALYSIS_FS` are
+refused.
 
 Groups (issue 5):
 
@@ -28,12 +30,9 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from fractions import Fraction
-from functools import lru_cache
 
 import numpy as np
 from scipy import fft as sfft
-from scipy import signal
 
 from monitor.dsp.envelope import ses_from_rfft
 from monitor.dsp.kurtogram import kurtogram_from_rfft
@@ -42,7 +41,9 @@ from simulator.errors import InputError
 from simulator.geometry import BearingGeometry
 from simulator.kinematics import defect_frequencies
 
-FEATURE_VERSION = "2"
+#: 3: spectral resampling to the analysis rate (was polyphase FIR): values change only for windows
+#: recorded at another rate than `ANALYSIS_FS`.
+FEATURE_VERSION = "3"
 
 #: Every window is analysed at this rate (Hz); see the module docstring.
 ANALYSIS_FS = 12_000.0
@@ -119,36 +120,34 @@ class FeatureVector:
         return float(self.values[self.names.index(name)])
 
 
-def to_analysis_rate(x: np.ndarray, fs: float) -> np.ndarray:
-    """Resample ``x`` (shape (n,)) from ``fs`` to `ANALYSIS_FS`; returns shape (≈ n·ANALYSIS_FS/fs,).
+def to_analysis_rate(x: np.ndarray, fs: float, spectrum: np.ndarray | None = None
+                     ) -> tuple[np.ndarray, np.ndarray, float]:
+    """The window at the analysis rate: ``(y, Y, fa)`` — samples, their rfft, and the rate in Hz.
 
-    Polyphase resampling by the rational ratio ANALYSIS_FS/fs (`scipy.signal.resample_poly`: a
-    Kaiser-windowed (β = 5) FIR anti-alias low-pass with its cut-off at the new Nyquist frequency).
-    ``fs`` below the analysis rate raises `InputError` (upsampling adds no information and fakes the top
-    octaves).
+    Spectral resampling: Y is the rfft of ``x − mean(x)`` (``spectrum`` if given: the caller's, e.g.
+    `monitor.diagnosis.AnalysisContext.spectrum` of the same window) cut to its first m//2 + 1 bins and
+    scaled by m/n, with m = round(n·`ANALYSIS_FS`/fs); y = irfft(Y, m). That is band-limited
+    interpolation with an ideal low-pass at the new Nyquist frequency (no aliasing, no pass-band ripple).
+    ``fa = m·fs/n`` is the exact rate of y (`ANALYSIS_FS` when n·ANALYSIS_FS/fs is an integer); y has
+    zero mean. At ``fs == ANALYSIS_FS`` the window is returned as it is (its mean kept: every feature
+    removes it), Y its rfft. ``fs`` below the
+    analysis rate raises `InputError` (upsampling adds no information and fakes the top octaves).
     """
     if fs < ANALYSIS_FS * (1 - 1e-9):
         raise InputError(
             f"sample rate {fs:g} Hz is below the feature analysis rate {ANALYSIS_FS:g} Hz"
         )
-    ratio = Fraction(ANALYSIS_FS / fs).limit_denominator(4096)
-    if ratio == 1:
-        return np.asarray(x, dtype=float)
-    if abs(float(ratio) - ANALYSIS_FS / fs) > 1e-6 * ANALYSIS_FS / fs:
-        raise InputError(f"sample rate {fs:g} Hz has no small rational ratio to {ANALYSIS_FS:g} Hz")
-    return signal.resample_poly(np.asarray(x, dtype=float), ratio.numerator, ratio.denominator,
-                                window=_antialias_fir(ratio.numerator, ratio.denominator))
-
-
-@lru_cache(maxsize=8)
-def _antialias_fir(up: int, down: int) -> np.ndarray:
-    """The low-pass `scipy.signal.resample_poly` designs for ``up/down`` by default (Kaiser β = 5, cut-off
-    at 1/max(up, down) of Nyquist, 20·max(up, down) + 1 taps), designed once: the design cost ~0.35 ms a
-    window, and resample_poly given these coefficients computes exactly what it computes without them."""
-    m = max(up, down)
-    h = signal.firwin(2 * 10 * m + 1, 1.0 / m, window=("kaiser", 5.0))
-    h.setflags(write=False)
-    return h
+    x = np.asarray(x, dtype=float)
+    n = x.size
+    if spectrum is None:
+        spectrum = sfft.rfft(x - x.mean())
+    elif spectrum.shape != (n // 2 + 1,):
+        raise InputError(f"spectrum of shape {spectrum.shape} is not the rfft of a {n}-sample window")
+    m = int(round(n * ANALYSIS_FS / fs))
+    if m == n:
+        return x, spectrum, float(fs)
+    y_spec = spectrum[: m // 2 + 1] * (m / n)
+    return sfft.irfft(y_spec, m), y_spec, m * fs / n
 
 
 def time_features(x: np.ndarray) -> np.ndarray:
@@ -220,7 +219,8 @@ def _snr_db(snr: float) -> float:
     return float(np.clip(db, *SNR_RANGE_DB))
 
 
-def extract_features(x: np.ndarray, fs: float, geometry: BearingGeometry, shaft_hz: float) -> FeatureVector:
+def extract_features(x: np.ndarray, fs: float, geometry: BearingGeometry, shaft_hz: float, *,
+                     spectrum: np.ndarray | None = None) -> FeatureVector:
     """Feature vector of one window of one channel.
 
     Parameters
@@ -233,6 +233,8 @@ def extract_features(x: np.ndarray, fs: float, geometry: BearingGeometry, shaft_
         The monitored bearing (defect orders).
     shaft_hz : float
         Shaft speed in Hz (as refined by the diagnosis where one runs).
+    spectrum : ndarray, shape (n//2 + 1,), optional
+        ``scipy.fft.rfft(x − mean(x))`` if the caller has it (the diagnosis's); computed otherwise.
 
     Returns
     -------
@@ -259,8 +261,7 @@ def extract_features(x: np.ndarray, fs: float, geometry: BearingGeometry, shaft_
             f"window of {x.size / fs:.3g} s is too short for the envelope features at {shaft_hz:.4g} Hz "
             f"shaft speed: need at least {need_s:.3g} s"
         )
-    y = to_analysis_rate(x, fs)
-    fa = ANALYSIS_FS
+    y, spec, fa = to_analysis_rate(x, fs, spectrum)
     n = y.size
     res = fa / n
     tf = time_features(y)
@@ -280,7 +281,6 @@ def extract_features(x: np.ndarray, fs: float, geometry: BearingGeometry, shaft_
             f"shaft speed {shaft_hz:.4g} Hz puts the envelope lines (to {f_top:.4g} Hz) too close to the "
             f"analysis Nyquist frequency {fa / 2:g} Hz"
         )
-    spec = sfft.rfft(y - y.mean())
     ses = ses_from_rfft(spec, n, fa, (low, 0.5 * fa), f_max_hz=f_top)
     env: list[float] = []
     mods: dict[str, float] = {}

@@ -64,6 +64,33 @@ def test_classifier_scores_are_log_odds_against_healthy(model):
     assert a.scores["cage"] == -3.0
 
 
+def test_a_whole_record_window_reuses_the_diagnosis_spectrum_with_identical_features(model):
+    # The daemon's case, a record that is one classifier window: the features take the diagnosis's rfft
+    # (at 25.6 kHz here, so the spectral resampling runs) and must equal the standalone features bit for bit.
+    from monitor.diagnosis import DiagnosisConfig, analyse
+    from monitor.dsp.features import extract_features
+
+    rec = _fresh("outer_race", seed=99)
+    x = np.interp(np.arange(25600) / 25600.0, np.arange(rec.x.size) / rec.fs, rec.x)  # 1 s at 25.6 kHz
+    ctx = analyse(x, 25600.0, rec.geometry, rec.shaft_hz, DiagnosisConfig())
+    seen = {}
+
+    class Spy:
+        classes_ = model.classes_
+
+        def out_of_range_fraction(self, X, sigma):
+            seen["X"] = X
+            return 0.0
+
+        def predict_proba(self, X):
+            return model.predict_proba(X)
+
+    a = ClassifierAssessor(Spy(), {"data": {"windows": {"window_s": 1.0}}})(ctx)
+    assert a.notes["windows"] == 1
+    alone = extract_features(x, 25600.0, rec.geometry, ctx.shaft_hz).values
+    np.testing.assert_array_equal(seen["X"][0], alone)
+
+
 class FixedOpinion:
     """An assessor with a fixed, confident opinion (stands for a part outside what it knows)."""
 
@@ -148,6 +175,8 @@ def test_shipped_artifacts_by_default_on_a_bundled_sample():
     d = fused_diagnosis(rec.samples, rec.fs, lookup_bearing("6205"), rec.rpm / 60.0)
     assert d.fault == "inner_race"
     assert {"envelope", "rsm", "classifier"} <= set(d.model_versions)
-    assert d.model_versions["classifier"].endswith("/features-2")
+    from monitor.dsp.features import FEATURE_VERSION
+
+    assert d.model_versions["classifier"].endswith(f"/features-{FEATURE_VERSION}")
     # The RSM surfaces are for the paper's bearing: on a 6205 the RSM abstains and says why.
     assert d.provenance["assessor_notes"]["rsm"]["applicable"] is False

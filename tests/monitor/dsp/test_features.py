@@ -135,12 +135,32 @@ def test_moments_agree_with_scipy_stats():
         assert pearson_kurtosis(x) == pytest.approx(stats.kurtosis(x, fisher=False), rel=1e-12)
 
 
-def test_resampling_with_the_cached_filter_is_scipys_default():
-    # to_analysis_rate hands resample_poly the filter it would design itself: bit-identical output.
-    from scipy import signal
+def test_spectral_resampling_is_band_limited_interpolation():
+    # Tones below 6 kHz, periodic in the window, sampled at 51.2 kHz: the 12 kHz samples are the same
+    # tones sampled at 12 kHz (exact for band-limited periodic signals, to rounding: 1e-9 of the amplitude);
+    # a tone above 6 kHz is removed, not aliased.
+    from scipy import fft as sfft
 
     from monitor.dsp.features import to_analysis_rate
 
+    def tones(fs, n, with_high):
+        t = np.arange(n) / fs
+        x = 1.0 + np.sin(2 * np.pi * 1000 * t) + 0.5 * np.cos(2 * np.pi * 5000 * t + 0.3)
+        return x + (0.7 * np.sin(2 * np.pi * 9000 * t) if with_high else 0.0)
+
+    y, spec, fa = to_analysis_rate(tones(51200.0, 51200, True), 51200.0)
+    assert fa == 12000.0 and y.size == 12000 and spec.shape == (6001,)
+    np.testing.assert_allclose(y, tones(12000.0, 12000, False) - 1.0, atol=1e-9)
+    # The caller's spectrum gives the same result bit for bit; a wrong one is refused.
     x = np.random.default_rng(4).standard_normal(51200)
-    np.testing.assert_array_equal(to_analysis_rate(x, 51200.0), signal.resample_poly(x, 15, 64))
-    np.testing.assert_array_equal(to_analysis_rate(x[:48000], 48000.0), signal.resample_poly(x[:48000], 1, 4))
+    y1, s1, _ = to_analysis_rate(x, 51200.0)
+    y2, s2, _ = to_analysis_rate(x, 51200.0, sfft.rfft(x - x.mean()))
+    np.testing.assert_array_equal(y1, y2)
+    np.testing.assert_array_equal(s1, s2)
+    with pytest.raises(InputError, match="not the rfft"):
+        to_analysis_rate(x, 51200.0, s1[:-1])
+    # At the analysis rate the window is used as it is.
+    z = np.random.default_rng(5).standard_normal(12000)
+    assert to_analysis_rate(z, 12000.0)[0] is not None and np.array_equal(to_analysis_rate(z, 12000.0)[0], z)
+    with pytest.raises(InputError, match="below"):
+        to_analysis_rate(z, 8000.0)

@@ -26,6 +26,7 @@ import collections
 
 import json
 import logging
+import os
 import queue
 import threading
 import time
@@ -65,14 +66,21 @@ def _analyse_and_measure(analyse: Analyse, samples, fs, geometry, shaft_hz, prov
     return d, measure(samples, fs, units, shaft_hz, iso)
 
 
-def _warm_worker() -> int:
-    """Run in each analysis process at start-up: load the analysis and its models so the first window is
-    not the slow one."""
-    import os
-
+def _warm_worker(specs: tuple = ()) -> int:
+    """Run in each analysis process at start-up: load the analysis and its models, then analyse one
+    synthetic window of each kind of channel (``specs``: fs, window samples, geometry, shaft Hz, units), so
+    that FFT plans, lazy imports and caches exist before the first real window (the first window of a
+    fresh process took ~25 ms instead of ~7 at 51.2 kHz: the first second's alerts were the late ones)."""
     from monitor.pipeline import warm_up
 
     warm_up()
+    rng = np.random.default_rng(0)
+    for fs, n, geometry, shaft_hz, units in specs:
+        try:
+            _analyse_and_measure(default_analyse, rng.normal(size=n), fs, geometry, shaft_hz, {"units": units},
+                                 units, None)
+        except Exception:  # a window the analysis refuses is refused again, and reported, when it is real
+            pass
     return os.getpid()
 
 
@@ -258,14 +266,16 @@ class Daemon:
             import multiprocessing
             from concurrent.futures import ProcessPoolExecutor
 
-            # spawn, not fork: forking a process that runs zenoh's threads can inherit a held lock.
+            # spawn, not fork: forking a process that runs zenoh's threads can inherit a held lock. Each
+            # process warms up in its initializer, before it takes any window.
             self._pool = ProcessPoolExecutor(cfg.limits.analysis_processes,
-                                             mp_context=multiprocessing.get_context("spawn"))
+                                             mp_context=multiprocessing.get_context("spawn"),
+                                             initializer=_warm_worker, initargs=(self._warm_specs(),))
             # Start every worker now (fail fast, and keep start-up cost out of the first windows' latency).
-            for f in [self._pool.submit(_warm_worker) for _ in range(cfg.limits.analysis_processes)]:
+            for f in [self._pool.submit(os.getpid) for _ in range(cfg.limits.analysis_processes)]:
                 f.result(timeout=60)
         elif self.analyse is default_analyse:
-            _warm_worker()  # the models load now, not on the first window
+            _warm_worker(self._warm_specs())  # the models load now, not on the first window
         self._threads.append(threading.Thread(target=self._ingest_loop, name="ingest", daemon=True))
         # Two threads per analysis process: while one publishes a result, the process already works on the
         # window the other thread handed it (one thread per process left it idle for every emit).
@@ -286,6 +296,17 @@ class Daemon:
                 raise InputError(f"live.port {cfg.live.port}: {exc.strerror or exc}") from None
             log.info("live page on %s", self.live_page.url)
         return self
+
+    def _warm_specs(self) -> tuple:
+        """One (fs, window samples, geometry, shaft Hz, units) per kind of channel with a known sample rate
+        and speed, for `_warm_worker` (at most 8: start-up stays well under a second)."""
+        specs: dict[tuple, tuple] = {}
+        for b in self.config.bearings:
+            if b.fs_hz and b.speed.rpm and len(specs) < 8:
+                n = max(1, round(self._window_spec[0] * b.fs_hz))
+                key = (float(b.fs_hz), n, b.geometry, float(b.speed.rpm), b.units)
+                specs.setdefault(key, (float(b.fs_hz), n, b.bearing_geometry, b.speed.rpm / 60.0, b.units))
+        return tuple(specs.values())
 
     def wait_ready(self, timeout: float = 10.0) -> bool:
         """Wait until the ingest transport is open (True) or ``timeout`` passes."""

@@ -107,12 +107,20 @@ def ses_from_rfft(
     # |c|² has content up to the band width m·df: sample it at ≥ 2·(that) to avoid aliasing, and at
     # least 2·f_max so the grid reaches f_max.
     length = sfft.next_fast_len(max(2 * m, int(math.ceil(2.0 * f_max / df)) + 2), real=False)
-    c = sfft.ifft(spectrum[i0:i1], length) * (2.0 * length / n)
-    e = c.real * c.real + c.imag * c.imag
+    # In place where the numbers allow it (the same operations in the same order as the plain
+    # expressions): a wide band makes these arrays ~1 MB, and two analyses at once on this machine's two
+    # cores slow each other through memory traffic more than through arithmetic.
+    c = sfft.ifft(spectrum[i0:i1], length)
+    c *= 2.0 * length / n
+    padded = np.zeros(2 * length)  # the squared envelope, zero-padded ×2 (half-bin grid)
+    e = padded[:length]
+    np.multiply(c.real, c.real, out=e)
+    e += c.imag * c.imag
     dc = float(e.mean())
     w, w_sum = _hann(length)
-    pad = 2 * length
-    spec = sfft.rfft((e - dc) * w, pad)
+    e -= dc
+    e *= w
+    spec = sfft.rfft(padded)
     # Only the bins up to f_max are kept: magnitudes and frequencies of those alone (elementwise, the same
     # numbers as computing all and cutting).
     keep = int(min(spec.size, math.floor(f_max / (df / 2.0)) + 2))

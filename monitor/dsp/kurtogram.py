@@ -82,7 +82,9 @@ def _spectral_kurtosis(c: np.ndarray, rows: int) -> np.ndarray:
     if _SK_KERNEL is None:
         try:
             _SK_KERNEL = _compile_sk_kernel()
-        except ImportError:  # numba is a dependency; without it the numpy form is the same numbers
+        # numba is a dependency, but a read-only install with no writable cache directory makes njit(cache=
+        # True) raise RuntimeError: the numpy form gives the same numbers (to ~1e-13), only slower.
+        except Exception:
             _SK_KERNEL = False
     if _SK_KERNEL is False:
         return _spectral_kurtosis_numpy(c, rows)

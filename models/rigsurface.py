@@ -150,6 +150,14 @@ def applicability(surfaces: RigSurfaces, *, rpm: float, fs: float | None = None,
     return reasons
 
 
+def _predict_together(surfs: Sequence[FittedSurface], points: Mapping[str, np.ndarray]) -> np.ndarray:
+    """``predict_model_scale`` of several surfaces at the same points, shape (n, len(surfs)): one design
+    matrix for all when they share it (every response of one hypothesis does), one product."""
+    if all(s.design_key == surfs[0].design_key for s in surfs):
+        return surfs[0].design_matrix(points) @ np.column_stack([s.coefficients for s in surfs])
+    return np.column_stack([s.predict_model_scale(points) for s in surfs])
+
+
 def rsm_evidence(surfaces: RigSurfaces, measured: Mapping[str, float], *, rpm: float, fs: float | None = None,
                  sensor: bool | None = None, bearing: str | None = None, n_width: int = 61) -> dict:
     """How well each hypothesis's surfaces explain the measured responses at this speed.
@@ -183,17 +191,17 @@ def rsm_evidence(surfaces: RigSurfaces, measured: Mapping[str, float], *, rpm: f
             lo, hi = surfaces.width_range_mm(hyp)
             widths = np.linspace(lo, hi, n_width)
             pts = {"S": widths, "D": np.full(n_width, float(rpm))}
+        surfs = [surfaces.surface(hyp, r) for r in used]
+        pred = _predict_together(surfs, pts)  # (n points, n responses), log10 scale
         z = {}
-        for r in used:
-            s = surfaces.surface(hyp, r)
+        for j, (r, s) in enumerate(zip(used, surfs)):
             sd = s.std_dev if s.std_dev else float("nan")
-            z[r] = (math.log10(measured[r]) - s.predict_model_scale(pts)) / sd
+            z[r] = (math.log10(measured[r]) - pred[:, j]) / sd
         chi2 = sum(v ** 2 for v in z.values())
         k = int(np.argmin(chi2))
         entry = {"chi2": float(chi2[k]), "responses": {
-            r: {"measured": float(measured[r]), "predicted": float(surfaces.surface(hyp, r).inverse_transform(
-                surfaces.surface(hyp, r).predict_model_scale({kk: vv[k:k + 1] for kk, vv in pts.items()})[0])),
-                "z": float(z[r][k])} for r in used}}
+            r: {"measured": float(measured[r]), "predicted": float(s.inverse_transform(pred[k, j])),
+                "z": float(z[r][k])} for j, (r, s) in enumerate(zip(used, surfs))}}
         if widths is not None:
             entry["width_mm"] = float(widths[k])
         out[hyp] = entry

@@ -244,12 +244,25 @@ class FittedSurface:
             coded[name] = self.factor_map[name].to_coded(v)
         return {k: np.broadcast_to(v, (n,)) for k, v in coded.items()}, n
 
+    def design_matrix(self, points: Mapping[str, object]) -> np.ndarray:
+        """The model matrix at natural factor values: coded units, intercept column first, shape (n, p)."""
+        coded, _ = self._coded(points)
+        return model_matrix(self.terms, coded)
+
+    @property
+    def coefficients(self) -> np.ndarray:
+        """Coded coefficients in the design matrix's column order (intercept first), shape (p,)."""
+        return np.array([self.coef_coded[t.name] for t in (INTERCEPT, *self.terms)])
+
+    @property
+    def design_key(self) -> tuple:
+        """What fixes `design_matrix`: the terms and the factors' coding. Surfaces with equal keys share
+        one design matrix (e.g. several responses fitted on one DOE)."""
+        return (tuple(t.name for t in self.terms), tuple((f.name, f.low, f.high) for f in self.factors))
+
     def predict_model_scale(self, points: Mapping[str, object]) -> np.ndarray:
         """The polynomial itself at natural factor values: the response, or log10 of it if transformed."""
-        coded, _ = self._coded(points)
-        X = model_matrix(self.terms, coded)
-        b = np.array([self.coef_coded[t.name] for t in (INTERCEPT, *self.terms)])
-        return X @ b
+        return self.design_matrix(points) @ self.coefficients
 
     def predict(self, points: Mapping[str, object]) -> np.ndarray:
         """Predicted response at natural factor values; ``points``: name → scalar or (n,) array. Shape (n,).

@@ -186,3 +186,25 @@ def test_rsm_assessor_measures_from_the_diagnosis_spectrum():
     assert got.keys() == want.keys()
     for k in want:
         assert got[k] == pytest.approx(want[k], rel=1e-12), k
+
+
+def test_surfaces_of_one_hypothesis_predict_together_as_one_by_one():
+    # rsm_evidence evaluates all responses of a hypothesis with one design matrix (they share terms and
+    # coding); the same numbers as each surface's own predict_model_scale, to rounding (1e-12 relative).
+    from models.rigsurface import HYPOTHESES, _predict_together
+
+    b = load_bundle()
+    pts = {"S": np.linspace(0.5, 2.0, 7), "D": np.full(7, 3210.0)}
+    for hyp in HYPOTHESES:
+        surfs = [b.surface(hyp, r) for r in b.responses]
+        assert len({s.design_key for s in surfs}) == 1
+        p = pts if hyp != "healthy" else {"D": pts["D"][:1]}
+        together = _predict_together(surfs, p)
+        alone = np.column_stack([s.predict_model_scale(p) for s in surfs])
+        np.testing.assert_allclose(together, alone, rtol=1e-12, atol=0)
+    # Surfaces with different designs are evaluated one by one.
+    mixed = [b.surface("healthy", b.responses[0]), b.surface("outer_race", b.responses[0])]
+    from simulator.errors import InputError
+
+    with pytest.raises(InputError, match="missing S"):
+        _predict_together(mixed, {"D": np.array([3000.0])})  # one by one: the outer-race surface needs S

@@ -12,10 +12,12 @@ Velocity is integrated from acceleration in the frequency domain over the standa
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np
+from scipy import fft as sfft
 
 from simulator.errors import InputError
 
@@ -80,15 +82,18 @@ def velocity_rms(accel_m_s2: np.ndarray, fs: float, *, band_hz: tuple[float, flo
     if hi > fs / 2:
         raise InputError(f"band top {hi:g} Hz is above the Nyquist frequency {fs / 2:g} Hz")
     n = a.size
-    spec = np.fft.rfft(a - a.mean())
-    f = np.fft.rfftfreq(n, 1.0 / fs)
-    keep = (f >= lo) & (f <= hi)
-    v = np.zeros_like(spec)
-    v[keep] = spec[keep] / (2j * np.pi * f[keep])
+    spec = sfft.rfft(a - a.mean())
+    df = fs / n
+    # The bins with lo <= f <= hi (1e-9 of a bin of slack for band edges that fall on a bin).
+    i0 = max(1, math.ceil(lo / df - 1e-9))
+    i1 = min(spec.size, math.floor(hi / df + 1e-9) + 1)
+    if i1 <= i0:
+        return 0.0
+    p = np.abs(spec[i0:i1] / (2j * np.pi * df * np.arange(i0, i1))) ** 2
     # Parseval: sum |x|^2 = (1/n) (|X0|^2 + 2 sum |Xk|^2 (+ |X_{n/2}|^2)); the band never holds DC.
-    power = 2.0 * np.sum(np.abs(v) ** 2)
-    if n % 2 == 0 and keep[-1]:
-        power -= np.abs(v[-1]) ** 2
+    power = 2.0 * p.sum()
+    if n % 2 == 0 and i1 == spec.size:
+        power -= p[-1]
     return float(np.sqrt(power / n**2) * 1e3)
 
 

@@ -48,3 +48,14 @@ def test_velocity_band_excludes_out_of_band_lines():
     assert measurement_band(5.0) == (2.0, 1000.0) and measurement_band(25.0) == (10.0, 1000.0)
     with pytest.raises(InputError, match="Nyquist"):
         velocity_rms(x, 1000.0)
+
+
+def test_velocity_band_edges_and_the_nyquist_bin():
+    # Tones exactly on the band edges count (lo <= f <= hi); a band up to Nyquist on an even-length
+    # record counts the Nyquist bin once (Parseval's one-sided sum).
+    fs = 2000.0
+    t = np.arange(2000) / fs
+    edge = velocity_rms(np.sin(2 * np.pi * 10.0 * t), fs, band_hz=(10.0, 1000.0))
+    assert edge == pytest.approx(1 / (2 * np.pi * 10.0) / math.sqrt(2) * 1e3, rel=1e-9)
+    nyq = np.cos(np.pi * np.arange(2000))  # +1, -1, ...: the Nyquist tone, r.m.s. 1
+    assert velocity_rms(nyq, fs, band_hz=(10.0, 1000.0)) == pytest.approx(1 / (2 * np.pi * 1000.0) * 1e3, rel=1e-9)

@@ -7,7 +7,6 @@ import time
 
 import numpy as np
 import pytest
-from pydantic import BaseModel
 
 from monitor import wire
 from monitor.config import load_config
@@ -15,31 +14,14 @@ from monitor.daemon import Daemon, WindowBuffer
 from monitor.recording import RecordingReader
 from monitor.transports import make_transport
 from testkit import wait_for
+# The stand-in analysis lives in tests/worker_analyses.py: spawned worker processes import it by name.
+from worker_analyses import rms_analyse
 
 FS = 10_000.0
 BLOCK = 500  # 50 ms
 T0 = 1_700_000_000_000_000_000
 SPALLED = "plant/site1/pump3/spalled/accel/x"
 HEALTHY = "plant/site1/pump3/healthy/accel/x"
-
-
-class FakeDiagnosis(BaseModel):
-    fault: str
-    confidence: float
-    severity: str
-    severity_index: float = 0.0
-    shaft_hz: float = 0.0
-    evidence: list = []
-    reason: str = ""
-
-
-def rms_analyse(samples, fs, geometry, shaft_hz, *, provenance=None):
-    """Deterministic stand-in: loud windows are 'outer_race', quiet ones 'healthy' (confidence from RMS)."""
-    rms = float(np.sqrt(np.mean(samples ** 2)))
-    if rms > 2.0:
-        return FakeDiagnosis(fault="outer_race", confidence=min(0.999, 0.9 + rms / 100), severity="high",
-                             severity_index=rms, shaft_hz=shaft_hz, reason=f"rms {rms:.3f}")
-    return FakeDiagnosis(fault="healthy", confidence=0.95, severity="none", shaft_hz=shaft_hz, reason=f"rms {rms:.3f}")
 
 
 def config(tmp_path, channel, **extra):
@@ -140,7 +122,6 @@ def test_replay_gives_the_same_diagnoses_as_live(tmp_path):
 def test_replay_in_worker_processes_gives_the_in_thread_results_in_the_same_order(tmp_path):
     """`replay --workers N` (analysis in N processes): the same diagnoses and alerts, in the same order,
     as the analysis in the replay's own thread (results are released in the order the windows were cut)."""
-    import worker_analyses
 
     run_live(tmp_path, "daemon-replay-workers")
     from monitor.cli.replay import replay_config
@@ -149,7 +130,7 @@ def test_replay_in_worker_processes_gives_the_in_thread_results_in_the_same_orde
         data = replay_config(str(tmp_path / "rec"), "max")
         data["limits"] = {"analysis_processes": processes}
         out = []
-        d = Daemon(load_config(data=data, environ={}), analyse=worker_analyses.rms_analyse,
+        d = Daemon(load_config(data=data, environ={}), analyse=rms_analyse,
                    on_event=lambda k, m: out.append((k, m.get("key", m.get("bearing")), m.get("window_start_ns"),
                                                      m.get("fault"), m.get("confidence"), m.get("state"))),
                    backpressure=True).start()

@@ -400,6 +400,34 @@ def macro_f1(y_true: Sequence[str], y_pred: Sequence[str], labels: Sequence[str]
     return float(f1_score(list(y_true), list(y_pred), labels=present, average="macro", zero_division=0))
 
 
+def calibration_table(confidence: Sequence[float], correct: Sequence[bool], *, bins: int = 5) -> dict:
+    """How well stated confidences match how often the verdicts are right.
+
+    Verdicts are binned by confidence into ``bins`` equal-width bins over [0, 1] (the top bin closed);
+    per bin the count, mean confidence and accuracy. The expected calibration error
+    ECE = Σ_b (n_b / N) · |accuracy_b − mean confidence_b| (Guo, Pleiss, Sun & Weinberger, "On
+    calibration of modern neural networks", ICML 2017, eq. 3): 0 for a calibrated predictor; positive
+    mean confidence − accuracy is over-confidence.
+    """
+    conf = np.asarray(confidence, dtype=float)
+    ok = np.asarray(correct, dtype=bool)
+    if conf.size == 0 or conf.shape != ok.shape:
+        raise InputError("calibration needs one confidence per verdict (and at least one verdict)")
+    if np.any(~np.isfinite(conf)) or np.any((conf < 0) | (conf > 1)):
+        raise InputError("confidences must lie in [0, 1]")
+    which = np.minimum((conf * bins).astype(int), bins - 1)
+    rows, ece = [], 0.0
+    for b in range(bins):
+        m = which == b
+        if not m.any():
+            continue
+        mc, acc = float(conf[m].mean()), float(ok[m].mean())
+        ece += m.sum() / conf.size * abs(acc - mc)
+        rows.append({"lo": b / bins, "hi": (b + 1) / bins, "n": int(m.sum()), "mean_confidence": mc, "accuracy": acc})
+    return {"n": int(conf.size), "accuracy": float(ok.mean()), "mean_confidence": float(conf.mean()),
+            "ece": float(ece), "bins": rows}
+
+
 def recording_verdicts(proba: np.ndarray, classes: Sequence[str], recordings: np.ndarray) -> dict[str, dict]:
     """Per recording: the class of the largest mean log-probability over its windows, and the mean probabilities."""
     out = {}

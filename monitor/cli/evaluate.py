@@ -1,7 +1,7 @@
 """`bearing-monitor evaluate DATA`: honest evaluation of the classifiers and of the fused verdict.
 
     bearing-monitor evaluate DATA [--rig N] [--seed S] [--kinds ...] [--features SET] [--no-fusion]
-                             [--no-trials] [--json]
+                             [--no-trials] [--no-calibration] [--json]
 
 DATA is a folder with ``manifest.csv`` (CWRU layout, e.g. ../shared/data/cwru). Printed, each as confusion
 matrices (rows true, columns predicted) and macro-F1, by window and by recording:
@@ -13,7 +13,11 @@ matrices (rows true, columns predicted) and macro-F1, by window and by recording
    the verdict of the envelope alone, + RSM, + classifier, and all three (`monitor.fusion`);
 4. **rig trials** (unless ``--no-trials``) — the 8 DOE trials of PAPER.md Table 4 simulated (2 s,
    25.6 kHz, sensor path, channel 0), diagnosed with the same four configurations, the classifier
-   trained on the rig design plus all DATA files.
+   trained on the rig design plus all DATA files;
+5. **calibration** (unless ``--no-fusion`` or ``--no-calibration``) — is the fused confidence a
+   probability? Accuracy against mean confidence and the expected calibration error
+   (`models.training.calibration_table`) on rig recordings of another seed of the design (the rig-only
+   classifier of 1; in-distribution, so the best case) and on the DATA files of 3.
 
 Labels are used only to score. Nothing is tuned per file. Progress goes to stderr.
 """
@@ -40,6 +44,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     add_data_arguments(p)
     p.add_argument("--no-fusion", action="store_true", help="skip the fusion ablation")
     p.add_argument("--no-trials", action="store_true", help="skip the rig trials")
+    p.add_argument("--no-calibration", action="store_true",
+                   help="skip the calibration of the fused confidence on held-out rig recordings")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=run)
 
@@ -129,6 +135,12 @@ def run(args: argparse.Namespace) -> int:
     # 4. rig trials
     if not args.no_trials:
         out["rig_trials"] = _trials(args, factory, rig, train_windows, no_fusion=args.no_fusion)
+
+    # 5. is the fused confidence calibrated? Held-out rig recordings (another seed of the design) with the
+    # rig-only classifier, and the CWRU files of the ablation (each with its fold's classifier).
+    if not args.no_fusion and not args.no_calibration:
+        out["calibration"] = {"rig_held_out": _calibration_rig(args, m_rig),
+                              "cwru": {k: _calibration_of(per) for k, per in fused.items()}}
     out["seconds"] = round(time.perf_counter() - t_start, 1)
 
     if args.json:
@@ -188,6 +200,31 @@ def _trials(args, factory, rig, train_windows, *, no_fusion: bool) -> dict:
     return {"per_trial": rows, "summary": summary}
 
 
+def _calibration_of(per_file: dict) -> dict:
+    from models.training import calibration_table
+
+    return calibration_table([v["confidence"] for v in per_file.values()],
+                             [v["fault"] == v["true"] for v in per_file.values()])
+
+
+def _calibration_rig(args, model) -> dict:
+    """Fused confidence against accuracy on rig recordings of another seed of the design (never trained
+    on: the classifier is the rig-only one of section 1), per set of parts."""
+    from models.training import rig_design, rig_recordings
+    from monitor.fusion import ClassifierAssessor, fused_diagnosis
+
+    n = max(20, args.rig // 4)
+    progress(f"calibration: {n} held-out rig recordings (design seed {args.seed + 1})")
+    recs = rig_recordings(rig_design(n, seed=args.seed + 1))
+    ca = ClassifierAssessor(model, {"sha256": "rig"}, window_s=args.window_s)
+    per: dict[str, dict] = {k: {} for k in ABLATION}
+    for rec in recs:
+        for key, parts in ABLATION.items():
+            d = fused_diagnosis(rec.x, rec.fs, rec.geometry, rec.shaft_hz, parts=parts, classifier=ca)
+            per[key][rec.name] = {"true": rec.label, "fault": d.fault, "confidence": d.confidence}
+    return {"cases": n, "seed": args.seed + 1, **{k: _calibration_of(v) for k, v in per.items()}}
+
+
 def _print_text(out: dict, labels: list[str]) -> None:
     for key, title in (("sim_to_real", "1. sim-to-real: trained on the rig only, tested on DATA"),
                        ("leave_one_file_out", "2. leave-one-file-out on DATA (+ rig in training)")):
@@ -217,4 +254,17 @@ def _print_text(out: dict, labels: list[str]) -> None:
         print("  " + table(rows, ["trial", "rpm", "true", *ABLATION]).replace("\n", "\n  "))
         print("\n  " + table([(k, f"{v['correct_5_8']}/4", f"{v['correct_1_4']}/4") for k, v in tr["summary"].items()],
                               ["parts", "trials 5-8", "trials 1-4"]).replace("\n", "\n  "))
+    if out.get("calibration"):
+        cal = out["calibration"]
+        rig = cal["rig_held_out"]
+        print(f"\n5. calibration of the fused confidence (ECE: mean |accuracy - confidence| over 5 bins)")
+        rows = [(k, f"{rig[k]['accuracy']:.3f}", f"{rig[k]['mean_confidence']:.3f}", f"{rig[k]['ece']:.3f}",
+                 f"{cal['cwru'][k]['accuracy']:.3f}", f"{cal['cwru'][k]['mean_confidence']:.3f}",
+                 f"{cal['cwru'][k]['ece']:.3f}") for k in ABLATION]
+        print(f"  rig: {rig['cases']} held-out recordings (design seed {rig['seed']}); DATA: the files of section 3")
+        print("  " + table(rows, ["parts", "rig accuracy", "rig confidence", "rig ECE", "DATA accuracy",
+                                  "DATA confidence", "DATA ECE"]).replace("\n", "\n  "))
+        b = rig["all"]["bins"]
+        print("\n  rig, all parts: " + "; ".join(f"{r['lo']:.1f}-{r['hi']:.1f}: n {r['n']}, confidence "
+                                              f"{r['mean_confidence']:.2f}, right {r['accuracy']:.2f}" for r in b))
     print(f"\n({out['seconds']:.0f} s; data: Case Western Reserve University Bearing Data Center)")

@@ -150,3 +150,19 @@ def test_metrics_and_windows():
                           EnsembleClassifier(kinds=("svm",), grids={"svm": {}})])
 def test_sklearn_estimator_checks(estimator, check):
     check(estimator)
+
+
+def test_calibration_table_measures_over_confidence():
+    from models.training import calibration_table
+
+    rng = np.random.default_rng(0)
+    conf = rng.uniform(0.2, 1.0, 4000)
+    calibrated = calibration_table(conf, rng.uniform(size=conf.size) < conf)
+    # A predictor right with exactly its stated probability: ECE only from sampling (±~0.02 per bin of ~800).
+    assert calibrated["ece"] < 0.03
+    over = calibration_table(conf, rng.uniform(size=conf.size) < conf - 0.2)
+    assert over["ece"] == pytest.approx(0.2, abs=0.04) and over["mean_confidence"] > over["accuracy"]
+    assert sum(b["n"] for b in calibrated["bins"]) == conf.size
+    assert calibration_table([1.0, 1.0], [True, False])["bins"][-1]["n"] == 2  # 1.0 falls in the top bin
+    with pytest.raises(InputError):
+        calibration_table([1.2], [True])

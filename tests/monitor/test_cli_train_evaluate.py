@@ -55,10 +55,19 @@ def test_evaluate_prints_tables(tmp_path, capsys):
         assert 0.0 <= rec["macro_f1"] <= 1.0
     assert set(res["fusion_cwru"]) == {"envelope", "+rsm", "+classifier", "all"}
     assert all(v["n"] == 4 for v in res["fusion_cwru"].values())
+    # Calibration: 20 held-out rig recordings (another design seed) and the 4 files, per set of parts.
+    cal = res["calibration"]
+    assert cal["rig_held_out"]["cases"] == 20 and cal["rig_held_out"]["all"]["n"] == 20
+    assert all(0.0 <= cal["cwru"][k]["ece"] <= 1.0 and cal["cwru"][k]["n"] == 4 for k in res["fusion_cwru"])
+    from monitor.cli.evaluate import _print_text
+
+    _print_text(res, ["healthy", "outer_race", "inner_race", "ball"])
+    assert "5. calibration of the fused confidence" in capsys.readouterr().out
     # Text mode: the confusion tables are printed for people.
     main(["evaluate", str(data), "--rig", "16", "--kinds", "svm", "--no-trials", "--no-fusion"])
     text = capsys.readouterr().out
     assert "sim-to-real" in text and "leave-one-file-out" in text and "true healthy" in text
+    assert "calibration" not in text  # needs the fusion
 
 
 def test_bad_arguments_exit_2(tmp_path, capsys):

@@ -11,6 +11,14 @@ best hypothesis's reduced χ² so that a window no surface explains well (a diff
 fault) carries proportionally less weight; then clipped to ±``max_score`` nats, because the surfaces'
 residual s.d. is that of the rig's DOE, not of the field. ``cage`` gets no opinion (0).
 
+A window that *no* hypothesis explains — reduced χ² of the best one, χ²_min/k, above ``max_reduced_chi2``
+(10: the best hypothesis misses every response by √10 ≈ 3 residual s.d. on average) — is not a machine the
+surfaces describe, and the assessor abstains. Measured: the paper's eight trials on the rig's own
+configuration give 1.0–4.7 (1 s and 2 s windows; 7.9 and 26 for the ball trials at 2 s, twice the DOE's
+window), held-out recordings of the randomised training design (other loads, sensor gains and resonances,
+machine background) 16–590; without the rule the RSM turned 8 of 9 such healthy bearings into faults
+(`bearing-monitor evaluate`, section 5).
+
 When it applies (else ``scores`` is empty, i.e. no opinion, and ``notes`` says why): the speed inside the
 surfaces' range (1000–5000 rpm for the shipped bundle), the bundle's bearing (``kankar2011``), a sample
 rate above twice the top of the envelope band, the signal in g (``scale_to_g`` converts) and the sensor
@@ -22,7 +30,7 @@ import math
 
 from monitor.diagnosis import AnalysisContext, Assessment
 
-VERSION = "1"
+VERSION = "2"
 
 
 class RsmAssessor:
@@ -37,12 +45,13 @@ class RsmAssessor:
     sensor : whether the channel went through a sensor path like the bundle's (checked against it).
     weight : multiplier of the scores in the fusion.
     max_score : clip of each score, nats.
+    max_reduced_chi2 : above this reduced χ² of the best hypothesis the assessor abstains (module docstring).
     """
 
     name = "rsm"
 
     def __init__(self, surfaces=None, *, axis: str = "vertical", scale_to_g: float = 1.0, sensor: bool = True,
-                 weight: float = 1.0, max_score: float = 20.0):
+                 weight: float = 1.0, max_score: float = 20.0, max_reduced_chi2: float = 10.0):
         from models.rigsurface import load_bundle
 
         self.surfaces = surfaces if surfaces is not None else load_bundle()
@@ -51,6 +60,7 @@ class RsmAssessor:
         self.sensor = bool(sensor)
         self.weight = float(weight)
         self.max_score = float(max_score)
+        self.max_reduced_chi2 = float(max_reduced_chi2)
         created = self.surfaces.model_card.get("package_versions", {}).get("bearing-monitor", "?")
         self.version = f"{VERSION}/bundle-{created}"
 
@@ -91,6 +101,11 @@ class RsmAssessor:
             "width_mm": {h: v["width_mm"] for h, v in hyp.items() if "width_mm" in v},
             "responses": {h: v["responses"] for h, v in hyp.items()},
         }
+        if temper > self.max_reduced_chi2:
+            return Assessment(assessor=self.name, version=self.version, scores={}, notes={
+                **notes, "applicable": False, "reasons": [
+                    f"no hypothesis explains the window (reduced chi2 of the best, {ev['best']}, is {temper:.1f} > "
+                    f"{self.max_reduced_chi2:g}): not the machine the surfaces were fitted on"]})
         if not all(math.isfinite(v) for v in scores.values()):  # a surface without residual s.d.
             return Assessment(assessor=self.name, version=self.version, scores={},
                               notes={"applicable": False, "reasons": ["non-finite RSM score"], **notes})

@@ -57,3 +57,16 @@ def test_rsm_stays_out_where_it_does_not_apply(assessor):
     other = lookup_bearing("6205")
     d = diagnose_signal(window((), 3000)[0], FS, other, 50.0, assessors=[assessor])
     assert d.provenance["assessor_notes"]["rsm"]["applicable"] is False
+
+
+def test_rsm_abstains_on_another_machine(assessor):
+    # The same healthy kankar2011 bearing at 5000 rpm on another machine: heavier load, another housing
+    # resonance. No hypothesis explains its responses (measured reduced chi2 far above 10), so the RSM gives
+    # no opinion rather than a confident wrong one; on the rig's own machine it applies (test above).
+    p = RigParameters(load_n=800.0, sensor=SensorPath(seed=11, resonance_hz=2200.0))
+    x = simulate(p, (), rpm=5000, duration_s=1.0, fs=FS, sensor=True).accel_g[:, 0]
+    d = diagnose_signal(x, FS, p.bearing, 5000 / 60, assessors=[assessor])
+    notes = d.provenance["assessor_notes"]["rsm"]
+    assert notes["applicable"] is False and "no hypothesis explains the window" in notes["reasons"][0]
+    assert notes["temper"] > assessor.max_reduced_chi2
+    assert d.provenance["assessor_scores"]["rsm"] == {}

@@ -60,12 +60,14 @@ DECOY_COUNT = 12
 
 @dataclass(frozen=True)
 class FamilyBand:
-    """The best band of one family."""
+    """The best band of one family, and in how many bands it is the strongest family (above the decoys and
+    the detection level)."""
 
     family: str
     band_hz: tuple[float, float]
     evidence_db: float
     fundamental_snr_db: float
+    strongest_in: int
 
 
 @dataclass(frozen=True)
@@ -81,7 +83,8 @@ class BandScan:
     evidence_db : ndarray, shape (n_bands, n_families)
         Envelope evidence (dB) of each family in each band.
     best : tuple of FamilyBand
-        Each family's best band, in ``families`` order.
+        Each family's best band, in ``families`` order, with the number of bands in which it is the
+        family with the most evidence, clears ``decoy_db`` and reaches the diagnosis's ``detect_db``.
     decoy_db : float
         The largest evidence of any decoy family in any band (module docstring).
     decoy_orders : tuple of float
@@ -103,7 +106,8 @@ class BandScan:
                 "decoy_orders": [round(o, 4) for o in self.decoy_orders],
                 "best": [{"family": b.family, "band_hz": [round(b.band_hz[0], 1), round(b.band_hz[1], 1)],
                           "evidence_db": round(b.evidence_db, 2), "fundamental_snr_db": round(b.fundamental_snr_db, 2),
-                          "above_decoys": b.evidence_db > self.decoy_db} for b in self.best],
+                          "above_decoys": b.evidence_db > self.decoy_db, "strongest_in_bands": b.strongest_in}
+                         for b in self.best],
                 "bands_hz": [[round(lo, 1), round(hi, 1)] for lo, hi in self.bands_hz],
                 "evidence_db": np.round(self.evidence_db, 2).tolist(), "families": list(self.families)}
 
@@ -194,8 +198,14 @@ def band_scan(x: np.ndarray, fs: float, geometry: BearingGeometry, shaft_hz: flo
             d = f"decoy{k}"
             decoy_best = max(decoy_best, explain_families({**families, d: match(d, o * fr, None, 0.0)}, fr,
                                                           ses.resolution_hz, cfg)[d].evidence_db)
+    # Per band, the family with the most evidence, if it clears what the decoys reach anywhere and the
+    # diagnosis's own detection level (``detect_db``: where a fault becomes as likely as healthy).
+    top = np.argmax(ev, axis=1)
+    top_ev = ev[np.arange(len(bands)), top]
+    clear = (top_ev > decoy_best) & (top_ev >= cfg.detect_db)
     best = []
     for j, (name, _, _) in enumerate(FAMILIES):
         i = int(np.argmax(ev[:, j]))
-        best.append(FamilyBand(name, bands[i], float(ev[i, j]), float(fund[i, j])))
+        best.append(FamilyBand(name, bands[i], float(ev[i, j]), float(fund[i, j]),
+                               int(np.sum(clear & (top == j)))))
     return BandScan(bands, tuple(n for n, _, _ in FAMILIES), ev, tuple(best), float(decoy_best), decoys, float(fr))

@@ -75,9 +75,11 @@ def run(args: argparse.Namespace) -> int:
 def scan_text(scan) -> str:
     """The band scan for people: each family's best band against the decoys' best."""
     rows = [(b.family, f"{b.band_hz[0]:.0f}-{b.band_hz[1]:.0f}", f"{b.evidence_db:.1f}", f"{b.fundamental_snr_db:.1f}",
-             "yes" if b.evidence_db > scan.decoy_db else "no") for b in scan.best]
+             "yes" if b.evidence_db > scan.decoy_db else "no", f"{b.strongest_in}/{len(scan.bands_hz)}")
+            for b in scan.best]
     return (f"band scan ({len(scan.bands_hz)} bands; decoy families reach {scan.decoy_db:.1f} dB):\n"
-            + table(rows, ["family", "best band Hz", "evidence dB", "fundamental dB", "above decoys"]))
+            + table(rows, ["family", "best band Hz", "evidence dB", "fundamental dB", "above decoys",
+                           "strongest in"]))
 
 
 def summary(d, header: str) -> str:

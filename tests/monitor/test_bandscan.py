@@ -34,6 +34,7 @@ def test_white_noise_shows_no_family(seed):
     # (19.5 dB, i.e. 10 dB of evidence from one line) has probability ~1e-30: 10 dB is out of reach.
     assert max(b.evidence_db for b in s.best) < 10.0
     assert s.decoy_db < 10.0
+    assert all(b.strongest_in == 0 for b in s.best)  # nothing reaches the detection level (12 dB)
 
 
 def test_outer_race_rings_are_found_in_their_resonance_band():
@@ -44,6 +45,11 @@ def test_outer_race_rings_are_found_in_their_resonance_band():
     assert outer.evidence_db == max(b.evidence_db for b in s.best)
     # Far above what decoys reach: one harmonic alone clears the decoy reference by 20 dB.
     assert outer.evidence_db > s.decoy_db + 20.0
+    # Strongest (above the decoys) in every band holding the resonance with its ring's spread (±200 Hz:
+    # a ring decaying at 800/s is ~250 Hz wide), and no other family is strongest in any band.
+    holding = sum(lo + 200.0 <= 3000.0 <= hi - 200.0 for lo, hi in s.bands_hz)
+    assert holding >= 3 and outer.strongest_in >= holding
+    assert sum(b.strongest_in for b in s.best) == outer.strongest_in
     assert s.evidence_db.shape == (len(s.bands_hz), len(s.families))
 
 
@@ -68,5 +74,6 @@ def test_cli_band_scan_on_the_real_inner_race_excerpt(capsys):
     best = {b["family"]: b for b in out["band_scan"]["best"]}
     assert out["fault"] == "inner_race"
     assert max(best, key=lambda k: best[k]["evidence_db"]) == "inner_race" and best["inner_race"]["above_decoys"]
+    assert best["inner_race"]["strongest_in_bands"] == max(b["strongest_in_bands"] for b in best.values())
     assert main(["diagnose", str(path), "--bearing", "6205", "--band-scan"]) == 0
     assert "band scan (" in capsys.readouterr().out

@@ -23,16 +23,13 @@ This is a diagnostic view (``bearing-monitor diagnose --band-scan``); the verdic
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import fft as sfft
 
-from monitor.diagnosis import DiagnosisConfig, explain_families
+from monitor.diagnosis import ENVELOPE_FAMILIES, DiagnosisConfig, analyse, envelope_top_hz, explain_families
 from monitor.dsp.envelope import ses_from_rfft
-from monitor.dsp.peaks import floor_curve, match_family, refine_frequency
-from monitor.dsp.whitening import remove_shaft_harmonics_rfft
+from monitor.dsp.peaks import floor_curve, match_family
 from simulator.errors import InputError
 from simulator.geometry import BearingGeometry
 from simulator.kinematics import defect_frequencies
@@ -40,16 +37,11 @@ from simulator.kinematics import defect_frequencies
 #: Band widths as fractions of fs: the kurtogram's levels 2–4 of the binary tree.
 WIDTH_FRACTIONS = (1 / 4, 1 / 8, 1 / 16)
 
-#: Families scanned: fault label, defect-frequency attribute, sideband (attribute or "shaft"), as the
-#: envelope assessor matches them; the ball family also at BSF itself (its odd harmonics carry ball
-#: faults whose spall strikes one race only).
-FAMILIES = (
-    ("outer_race", "bpfo", None),
-    ("inner_race", "bpfi", "shaft"),
-    ("ball", "two_bsf", "ftf"),
-    ("ball (bsf)", "bsf", "ftf"),
-    ("cage", "ftf", None),
-)
+#: Families scanned: the envelope assessor's (label, defect-frequency key, sideband key), and the ball
+#: family also at BSF itself (its odd harmonics carry ball faults whose spall strikes one race only).
+_ENVELOPE = {label: (label, key, sb) for label, key, sb, _ in ENVELOPE_FAMILIES}
+FAMILIES = (_ENVELOPE["outer_race"], _ENVELOPE["inner_race"], _ENVELOPE["ball"], ("ball (bsf)", "bsf", "ftf"),
+            _ENVELOPE["cage"])
 
 #: Decoy fundamentals are shaft orders in this range, at least this relative distance from every defect
 #: order, its 2nd and 3rd harmonics, and every shaft harmonic (their second harmonics half as far).
@@ -160,23 +152,14 @@ def band_scan(x: np.ndarray, fs: float, geometry: BearingGeometry, shaft_hz: flo
     x = np.asarray(x, dtype=float)
     if x.ndim != 1 or x.size < 16 or not np.all(np.isfinite(x)):
         raise InputError("band scan needs one channel of finite samples")
-    n = x.size
-    spectrum = sfft.rfft(x - x.mean())
-    mag = np.abs(spectrum)
-    mag_floor = floor_curve(mag, 48)
-    fr = shaft_hz
-    if cfg.speed_tolerance > 0:
-        fr, _ = refine_frequency(np.arange(mag.size) * (fs / n), mag, shaft_hz, tolerance=cfg.speed_tolerance,
-                                 harmonics=8, floor=mag_floor)
-    f = defect_frequencies(geometry, fr)
-    work = remove_shaft_harmonics_rfft(spectrum, n, fs, fr, floor=mag_floor)
+    # The diagnosis's own steps: speed refinement and pre-whitening (its demodulation is not used here).
+    ctx = analyse(x, fs, geometry, float(shaft_hz), cfg)
+    n, fr, f, work = x.size, ctx.shaft_hz, ctx.freqs, ctx.whitened
     decoys = decoy_orders(geometry)
-    base = {"bpfo": f.bpfo, "bpfi": f.bpfi, "two_bsf": f.two_bsf, "bsf": f.bsf, "ftf": f.ftf, "shaft": fr}
-    top_hz = max(max(base[k] for _, k, _ in FAMILIES), max(decoys) * fr)
-    f_hi = max(f.bpfo, f.bpfi + fr, f.two_bsf + f.ftf, top_hz)
+    base = {"bpfo": f.bpfo, "bpfi": f.bpfi, "two_bsf": f.two_bsf, "bsf": f.bsf, "ftf": f.ftf, "shaft_hz": fr}
+    f_hi = max(f.bpfo, f.bpfi + fr, f.two_bsf + f.ftf, max(decoys) * fr)
     low = (cfg.harmonics + 1) * f_hi
-    df = fs / n
-    f_max = (cfg.harmonics + 1) * f_hi * (1 + cfg.slip_tolerance) + max(40 * df, 0.2 * f_hi) + fr
+    f_max = envelope_top_hz(f_hi, cfg, fs / n, fr)
     bands = scan_bands(fs, low)
     ev = np.zeros((len(bands), len(FAMILIES)))
     fund = np.zeros_like(ev)

@@ -151,7 +151,8 @@ class AnalysisContext:
     shaft_hz_given: float
     shaft_hz: float
     freqs: DefectFrequencies
-    spectrum: np.ndarray
+    spectrum: np.ndarray  # rfft of the mean-free record
+    whitened: np.ndarray  # the same after pre-whitening (``config.prewhiten``): what the bands are cut from
     kurtogram: Kurtogram
     ses: EnvelopeSpectrum
     config: DiagnosisConfig
@@ -166,8 +167,8 @@ class Assessor(Protocol):
     def __call__(self, ctx: AnalysisContext) -> Assessment: ...
 
 
-# Families matched by the envelope assessor: label, defect-frequency key, sideband key and tag.
-_FAMILIES = (
+#: Families matched by the envelope assessor: label, defect-frequency key, sideband key and tag.
+ENVELOPE_FAMILIES = (
     ("outer_race", "bpfo", None, ""),
     ("inner_race", "bpfi", "shaft_hz", "fr"),
     ("ball", "two_bsf", "ftf", "ftf"),
@@ -201,11 +202,11 @@ class EnvelopeAssessor:
                 tolerance=cfg.slip_tolerance, sideband_hz=values[sb_key] if sb_key else None,
                 sideband_name=sb_tag, resolution_hz=ctx.ses.resolution_hz, floor=ctx.extras.get("ses_floor"),
             )
-            for fault, key, sb_key, sb_tag in _FAMILIES
+            for fault, key, sb_key, sb_tag in ENVELOPE_FAMILIES
         }
         detected: set[str] = set()
         explained = explain_families(matches, ctx.shaft_hz, ctx.ses.resolution_hz, cfg)
-        for fault, *_ in _FAMILIES:
+        for fault, *_ in ENVELOPE_FAMILIES:
             fe = explained[fault]
             notes[fault] = {"evidence_db": round(fe.evidence_db, 2), "slip": round(matches[fault].slip, 4),
                             "gated": fe.gated, "explained_away": list(fe.explained_away)}
@@ -447,7 +448,7 @@ def analyse(x: np.ndarray, fs: float, geometry: BearingGeometry, shaft_hz: float
     kg = kurtogram_from_rfft(work, n, fs, max_level=cfg.max_level,
                              min_bandwidth_hz=cfg.min_band_factor * (freqs.bpfi + fr),
                              min_low_hz=(cfg.harmonics + 1) * f_hi)
-    f_max = (cfg.harmonics + 1) * f_hi * (1 + cfg.slip_tolerance) + max(40 * df, 0.2 * f_hi) + fr
+    f_max = envelope_top_hz(f_hi, cfg, df, fr)
     # For complex Gaussian noise the SK estimate of a band of m samples has a standard deviation of about
     # 2/sqrt(m) (Antoni, MSSP 20 (2006) 282, §4.1). Below sk_sigmas of them nothing is impulsive — e.g.
     # a fast fault whose rings overlap into a periodic signal (negative SK) — and the "best" band is only
@@ -459,5 +460,13 @@ def analyse(x: np.ndarray, fs: float, geometry: BearingGeometry, shaft_hz: float
     ses = ses_from_rfft(work, n, fs, band, f_max_hz=f_max)
     # SES floor: blocks of 80 grid bins = 40 resolution bins (the grid is zero-padded ×2).
     ses_floor = floor_curve(ses.amplitude, 80)
-    return AnalysisContext(np.asarray(x), fs, geometry, shaft_hz, fr, freqs, spectrum, kg, ses, cfg,
+    return AnalysisContext(np.asarray(x), fs, geometry, shaft_hz, fr, freqs, spectrum, work, kg, ses, cfg,
                            {"ses_floor": ses_floor, "band_rule": band_rule})
+
+
+def envelope_top_hz(f_hi: float, cfg: DiagnosisConfig, resolution_hz: float, shaft_hz: float) -> float:
+    """Highest envelope frequency the matching reads, Hz: the (harmonics + 1)-th multiple of the highest
+    fundamental ``f_hi`` at the slip limit, plus the floor window above it (`match_family`: max(40
+    resolution bins, 0.2·f0)) and a shaft sideband."""
+    return ((cfg.harmonics + 1) * f_hi * (1 + cfg.slip_tolerance) + max(40 * resolution_hz, 0.2 * f_hi)
+            + shaft_hz)

@@ -156,7 +156,8 @@ def render(sections: list[BearingSection], *, title: str, subtitle: str = "", ex
 def file_section(path: str | Path, *, geometry, shaft_hz: float | None, fs: float | None, channel=None,
                  title: str | None = None) -> BearingSection:
     """Diagnose one channel of a file `diagnose` reads and gather what the report shows."""
-    from monitor.diagnosis import DiagnosisConfig, analyse, diagnose_signal
+    from monitor.diagnosis import DiagnosisConfig, analyse
+    from monitor.pipeline import analyse_window
     from monitor.readers import read_recording
     from simulator.errors import InputError
 
@@ -165,7 +166,9 @@ def file_section(path: str | Path, *, geometry, shaft_hz: float | None, fs: floa
         if rec.rpm is None:
             raise InputError(f"{path}: no speed in the file; give --rpm or --shaft-hz")
         shaft_hz = rec.rpm / 60.0
-    d = diagnose_signal(rec.samples, rec.fs, geometry, shaft_hz, provenance={"source": str(path), "channel": rec.channel})
+    # The verdict `diagnose` gives for the same file: the fused pipeline (envelope + RSM + classifiers).
+    d = analyse_window(rec.samples, rec.fs, geometry, shaft_hz, units=rec.metadata.get("units", "m/s^2"),
+                       provenance={"source": str(path), "channel": rec.channel})
     ctx = analyse(rec.samples, rec.fs, geometry, float(shaft_hz), DiagnosisConfig()) if d.fault != "unknown" else None
     return BearingSection(
         title=title or f"{Path(path).name} · {rec.channel}", diagnosis=d, x=np.asarray(rec.samples, dtype=float),

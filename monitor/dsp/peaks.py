@@ -91,39 +91,8 @@ def floor_curve(amplitude: np.ndarray, block_bins: int) -> np.ndarray:
     # Sorting the short rows is ~7x faster than np.median's partition-based path for this shape.
     srt = np.sort(a[: nb * b].reshape(nb, b), axis=1)
     med = 0.5 * (srt[:, (b - 1) // 2] + srt[:, b // 2])
-    return _interp_blocks(med, a.size, b)
-
-
-_BLOCK_GRIDS: dict[tuple[int, int, int], tuple[np.ndarray, ...]] = {}
-
-
-def _interp_blocks(med: np.ndarray, size: int, b: int) -> np.ndarray:
-    """``np.interp(arange(size), centres, med)`` for the block centres ``(i + 0.5)·b − 0.5``, bit-identical.
-
-    np.interp evaluates slope_j·(x − x_j) + y_j on the interval [x_j, x_{j+1}) holding x (y_0 left of the
-    first centre, y_last from the last on), slope_j = (y_{j+1} − y_j)/(x_{j+1} − x_j); here the grid is
-    the same for every spectrum of a size, so the intervals and x − x_j are computed once and cached, and
-    what is left per call is one gather, a multiply and an add (~4x faster for a 1 s spectrum). Non-finite
-    medians (np.interp then has a NaN fallback) go to np.interp itself.
-    """
-    nb = med.size
-    key = (size, b, nb)
-    grid = _BLOCK_GRIDS.get(key)
-    if grid is None:
-        centres = (np.arange(nb) + 0.5) * b - 0.5
-        x = np.arange(size, dtype=float)
-        j = np.clip(np.searchsorted(centres, x, side="right") - 1, 0, nb - 2)
-        if len(_BLOCK_GRIDS) > 32:
-            _BLOCK_GRIDS.clear()
-        grid = _BLOCK_GRIDS[key] = (centres, x, j, x - centres[j], centres[1:] - centres[:-1],
-                                    x < centres[0], x >= centres[-1])
-    centres, x, j, dx, steps, left, right = grid
-    if not np.isfinite(med).all():
-        return np.interp(x, centres, med)
-    out = ((med[1:] - med[:-1]) / steps)[j] * dx + med[j]
-    out[left] = med[0]
-    out[right] = med[-1]
-    return out
+    centres = (np.arange(nb) + 0.5) * b - 0.5
+    return np.interp(np.arange(a.size, dtype=float), centres, med)
 
 
 def local_floor(freqs_hz: np.ndarray, amplitude: np.ndarray, f_hz: float, half_width_hz: float,

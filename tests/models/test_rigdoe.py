@@ -202,9 +202,8 @@ def test_surfaces_of_one_hypothesis_predict_together_as_one_by_one():
         together = _predict_together(surfs, p)
         alone = np.column_stack([s.predict_model_scale(p) for s in surfs])
         np.testing.assert_allclose(together, alone, rtol=1e-12, atol=0)
-    # Surfaces with different designs are evaluated one by one.
+    # Surfaces with different designs (healthy: D only; a defect: S and D) are evaluated one by one.
     mixed = [b.surface("healthy", b.responses[0]), b.surface("outer_race", b.responses[0])]
-    from simulator.errors import InputError
-
-    with pytest.raises(InputError, match="missing S"):
-        _predict_together(mixed, {"D": np.array([3000.0])})  # one by one: the outer-race surface needs S
+    assert mixed[0].design_key != mixed[1].design_key
+    np.testing.assert_array_equal(_predict_together(mixed, pts),
+                                  np.column_stack([s.predict_model_scale(pts) for s in mixed]))

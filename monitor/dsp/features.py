@@ -182,18 +182,13 @@ def pearson_kurtosis(x: np.ndarray) -> float:
     return m4 / (m2 * m2) if m2 > 0 else float("nan")
 
 
-def octave_power_fractions(x: np.ndarray) -> np.ndarray:
-    """Fractions of the (mean-removed) power of an `ANALYSIS_FS` window in octave bands, shape (`N_OCTAVES`,).
+def octave_power_fractions(spectrum: np.ndarray) -> np.ndarray:
+    """Fractions of the power of an `ANALYSIS_FS` window in octave bands, shape (`N_OCTAVES`,), from its
+    rfft (of the mean-removed window: the one the features compute once).
 
     Band k spans ``ANALYSIS_FS/2 · [2^-(k+1), 2^-k]`` (k = 0 is the top octave, 3–6 kHz). Parseval on the
     rfft; the residue below the last band is left out, so the fractions sum to ≤ 1.
     """
-    y = np.asarray(x, dtype=float)
-    return _octave_fractions(sfft.rfft(y - y.mean()))
-
-
-def _octave_fractions(spectrum: np.ndarray) -> np.ndarray:
-    """`octave_power_fractions` from the rfft of the mean-removed window (computed once per window)."""
     p = np.abs(spectrum) ** 2
     total = p[1:].sum()
     n_bins = p.size - 1
@@ -302,7 +297,7 @@ def extract_features(x: np.ndarray, fs: float, geometry: BearingGeometry, shaft_
     kg = kurtogram_from_rfft(spec, n, fa, max_level=KURTOGRAM_LEVEL,
                              min_bandwidth_hz=KURTOGRAM_BAND_FACTOR * (freqs.bpfi + shaft_hz))
     kgf = [math.log10(1.0 + max(kg.max_sk, 0.0)), kg.center_hz / fa, (kg.band_hz[1] - kg.band_hz[0]) / fa]
-    values = np.concatenate([tf, np.asarray(env), kgf, _octave_fractions(spec)])
+    values = np.concatenate([tf, np.asarray(env), kgf, octave_power_fractions(spec)])
     if not np.all(np.isfinite(values)):
         raise InputError("features are not finite (degenerate window)")
     return FeatureVector(values=values, names=feature_names())

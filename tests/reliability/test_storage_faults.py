@@ -13,7 +13,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from pydantic import BaseModel
 
 import monitor.recording as recording
 from monitor import wire
@@ -22,26 +21,10 @@ from monitor.recording import RecordingReader
 from monitor.transports import make_transport
 
 from reliability_helpers import BLOCK, FS, KEY, T0, Events, gateway, noise_block, wait_for
+from worker_analyses import rms_analyse  # RMS above 2 votes outer race: the loud blocks here are 5, the quiet 0.2
 
 REPO = Path(__file__).resolve().parents[2]
 BIN = [sys.executable, "-c", "import sys; from monitor.cli import main; sys.exit(main(sys.argv[1:]))"]
-
-
-class Verdict(BaseModel):
-    fault: str
-    confidence: float
-    severity: str
-    severity_index: float = 0.0
-    evidence: list = []
-    reason: str = ""
-
-
-def loud_is_outer(samples, fs, geometry, shaft_hz, *, provenance=None):
-    """Stand-in analysis: RMS above 1 votes outer race (alarm), below healthy."""
-    r = float(np.sqrt(np.mean(samples ** 2)))
-    if r > 1.0:
-        return Verdict(fault="outer_race", confidence=0.99, severity="high", reason=f"rms {r:.2f}")
-    return Verdict(fault="healthy", confidence=0.9, severity="none", reason=f"rms {r:.2f}")
 
 
 class Disk:
@@ -90,7 +73,7 @@ def test_disk_full_while_recording_degrades_keeps_alerting_and_resumes(tmp_path,
     monkeypatch.setattr(recording, "open", Disk.opener, raising=False)
     monkeypatch.setattr(Disk, "full", False)
     ev = Events()
-    d = Daemon(gateway(tmp_path, "disk-full", recording=True), analyse=loud_is_outer, on_event=ev).start()
+    d = Daemon(gateway(tmp_path, "disk-full", recording=True), analyse=rms_analyse, on_event=ev).start()
     try:
         assert d.wait_ready()
         with make_transport("virtual", channel="disk-full") as tx:
@@ -149,7 +132,7 @@ def test_a_real_full_filesystem(small_disk, tmp_path):
     cfg = gateway(tmp_path, "tmpfs", recording=True)
     cfg = cfg.model_copy(update={"recording": cfg.recording.model_copy(update={"directory": str(small_disk / "rec")})})
     ev = Events()
-    d = Daemon(cfg, analyse=loud_is_outer, on_event=ev).start()
+    d = Daemon(cfg, analyse=rms_analyse, on_event=ev).start()
     filler = small_disk / "filler"
     try:
         assert d.wait_ready()
@@ -186,7 +169,7 @@ def test_a_real_full_filesystem(small_disk, tmp_path):
 def recorded(tmp_path_factory):
     """A finished recording made by the daemon (with metadata, so replay needs no flags)."""
     tmp = tmp_path_factory.mktemp("damaged")
-    d = Daemon(gateway(tmp, "damaged-src", recording=True), analyse=loud_is_outer).start()
+    d = Daemon(gateway(tmp, "damaged-src", recording=True), analyse=rms_analyse).start()
     assert d.wait_ready()
     with make_transport("virtual", channel="damaged-src") as tx:
         for k in range(4):  # four bursts, each flushed: several chunks, so damage in one leaves others

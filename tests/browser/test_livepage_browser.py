@@ -1,7 +1,6 @@
 """The live page in headless Chromium: loads without console errors, the spectrum renders, and each fault
 marker is drawn at its frequency."""
 import numpy as np
-import pytest
 
 from monitor.livepage import MARKER_COLOURS, LivePage
 

@@ -19,7 +19,7 @@ from monitor.daemon import Daemon
 from monitor.recording import RecordingReader
 from monitor.transports import make_transport
 
-from reliability_helpers import BLOCK, FS, KEY, T0, Events, gateway, noise_block, wait_for
+from reliability_helpers import KEY, Events, gateway, noise_block, wait_for
 from worker_analyses import rms_analyse  # RMS above 2 votes outer race: the loud blocks here are 5, the quiet 0.2
 
 REPO = Path(__file__).resolve().parents[2]

@@ -33,6 +33,7 @@ feature version), ``provenance["assessor_notes"]`` keep each part's evidence and
 from __future__ import annotations
 
 import math
+from functools import lru_cache
 from typing import Any, Sequence
 
 import numpy as np
@@ -166,6 +167,27 @@ class ClassifierAssessor:
         return Assessment(assessor=self.name, version=self.version, scores=scores, notes=notes)
 
 
+# Units the channels may carry, and the factor to g the response surfaces need.
+_TO_G = {"g": 1.0, "m/s^2": 1.0 / 9.80665, "m/s²": 1.0 / 9.80665}
+
+
+@lru_cache(maxsize=1)
+def shipped_classifier() -> ClassifierAssessor:
+    """The shipped classifier ensemble as an assessor, loaded once per process (~0.2 s), never per window."""
+    return ClassifierAssessor()
+
+
+@lru_cache(maxsize=4)
+def shipped_rsm(units: str = "m/s^2"):
+    """The shipped response surfaces as an assessor for a channel in ``units``, loaded once per process."""
+    from monitor.rsm_assessor import RsmAssessor
+    from simulator.errors import InputError
+
+    if units not in _TO_G:
+        raise InputError(f"units {units!r}: the models know {', '.join(sorted(_TO_G))}")
+    return RsmAssessor(scale_to_g=_TO_G[units])
+
+
 def fused_diagnosis(
     x: np.ndarray, fs: float, geometry: BearingGeometry, shaft_hz: float, *,
     parts: Sequence[str] = PARTS, classifier: ClassifierAssessor | None = None, rsm: Any = None,
@@ -177,9 +199,9 @@ def fused_diagnosis(
     ----------
     x, fs, geometry, shaft_hz : as `monitor.diagnosis.diagnose_signal`.
     parts : subset of `PARTS` (``envelope`` is always on): e.g. ``("envelope",)`` for the ablation.
-    classifier : a `ClassifierAssessor` (default: the shipped artifact) when ``"classifier"`` in parts.
-    rsm : an `monitor.rsm_assessor.RsmAssessor` (default: the shipped bundle, channel in m/s²) when
-        ``"rsm"`` in parts.
+    classifier : a `ClassifierAssessor` (default: `shipped_classifier`) when ``"classifier"`` in parts.
+    rsm : an `monitor.rsm_assessor.RsmAssessor` (default: `shipped_rsm`, a channel in m/s²) when ``"rsm"``
+        in parts.
     """
     from simulator.errors import InputError
 
@@ -188,15 +210,9 @@ def fused_diagnosis(
         raise InputError(f"unknown fusion part(s) {unknown_parts}: choose from {', '.join(PARTS)}")
     assessors = []
     if "rsm" in parts:
-        if rsm is None:
-            from monitor.rsm_assessor import RsmAssessor
-
-            from simulator.params import G
-
-            rsm = RsmAssessor(scale_to_g=1.0 / G)
-        assessors.append(rsm)
+        assessors.append(rsm if rsm is not None else shipped_rsm())
     if "classifier" in parts:
-        assessors.append(classifier if classifier is not None else ClassifierAssessor())
+        assessors.append(classifier if classifier is not None else shipped_classifier())
     d = diagnose_signal(x, fs, geometry, shaft_hz, assessors=assessors, provenance=provenance, config=config)
     if d.fault == "unknown":  # a sensor problem: nothing to fuse
         return d

@@ -19,6 +19,7 @@ NAME = "fusion"
 
 def run(progress) -> dict[str, float]:
     from monitor import pipeline
+    from monitor.fusion import shipped_classifier, shipped_rsm
     from monitor.benchmarks.diagnosis import FS, SHAFT_HZ, window
     from monitor.dsp.features import extract_features
     from monitor.fusion import fused_diagnosis
@@ -27,9 +28,9 @@ def run(progress) -> dict[str, float]:
     x = window()
     g = lookup_bearing("6205")
     # The shipped classifier artifact and RSM bundle, loaded once per process as the daemon's workers do
-    # (monitor.pipeline); fused_diagnosis without them would load the RSM bundle on every call.
+    # (fused_diagnosis's defaults), before any timing.
     pipeline.warm_up()
-    clf, rsm = pipeline.classifier(), pipeline.rsm()
+    clf, rsm = shipped_classifier(), shipped_rsm()
     d = fused_diagnosis(x, FS, g, SHAFT_HZ, classifier=clf, rsm=rsm)  # warm-up
     fused_diagnosis(x, FS, g, SHAFT_HZ, parts=("envelope",))
     extract_features(x, FS, g, SHAFT_HZ)

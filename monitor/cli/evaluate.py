@@ -100,7 +100,6 @@ def run(args: argparse.Namespace) -> int:
     fused: dict[str, dict[str, dict]] = {k: {} for k in ABLATION}
     if not args.no_fusion:
         from monitor.fusion import ClassifierAssessor, fused_diagnosis
-        from monitor.pipeline import rsm  # the shipped surfaces, loaded once (m/s², as fused_diagnosis's default)
     by_name = {r.name: r for r in recs}
     names = list(dict.fromkeys(test.recordings))
     for i, name in enumerate(names, 1):
@@ -116,7 +115,7 @@ def run(args: argparse.Namespace) -> int:
             rec = by_name[name]
             ca = ClassifierAssessor(m, {"sha256": f"fold-{i}"}, window_s=args.window_s)
             for key, parts in ABLATION.items():
-                d = fused_diagnosis(rec.x, rec.fs, rec.geometry, rec.shaft_hz, parts=parts, classifier=ca, rsm=rsm(),
+                d = fused_diagnosis(rec.x, rec.fs, rec.geometry, rec.shaft_hz, parts=parts, classifier=ca,
                                     provenance={"source": name})
                 fused[key][name] = {"true": rec.label, "fault": d.fault, "confidence": round(d.confidence, 3),
                                     "reason": d.reason}
@@ -182,7 +181,6 @@ def _trials(args, factory, rig, train_windows, *, no_fusion: bool) -> dict:
     if no_fusion:
         return {}
     from monitor.fusion import ClassifierAssessor, fused_diagnosis
-    from monitor.pipeline import rsm
 
     ca = ClassifierAssessor(m, {"sha256": "rig+data"}, window_s=args.window_s)
     for n, trial in TRIALS.items():
@@ -190,7 +188,7 @@ def _trials(args, factory, rig, train_windows, *, no_fusion: bool) -> dict:
         x = sim.accel_ms2[:, 0]
         row = {"trial": n, "rpm": trial.rpm, "true": trial.expected_fault}
         for key, parts in ABLATION.items():
-            d = fused_diagnosis(x, sim.fs, params.bearing, trial.rpm / 60.0, parts=parts, classifier=ca, rsm=rsm(),
+            d = fused_diagnosis(x, sim.fs, params.bearing, trial.rpm / 60.0, parts=parts, classifier=ca,
                                 provenance={"source": f"trial {n}"})
             row[key] = d.fault
             row[key + "_confidence"] = round(d.confidence, 3)
@@ -214,7 +212,6 @@ def _calibration_rig(args, model) -> dict:
     on: the classifier is the rig-only one of section 1), per set of parts."""
     from models.training import rig_design, rig_recordings
     from monitor.fusion import ClassifierAssessor, fused_diagnosis
-    from monitor.pipeline import rsm
 
     n = max(20, args.rig // 4)
     progress(f"calibration: {n} held-out rig recordings (design seed {args.seed + 1})")
@@ -223,7 +220,7 @@ def _calibration_rig(args, model) -> dict:
     per: dict[str, dict] = {k: {} for k in ABLATION}
     for rec in recs:
         for key, parts in ABLATION.items():
-            d = fused_diagnosis(rec.x, rec.fs, rec.geometry, rec.shaft_hz, parts=parts, classifier=ca, rsm=rsm())
+            d = fused_diagnosis(rec.x, rec.fs, rec.geometry, rec.shaft_hz, parts=parts, classifier=ca)
             per[key][rec.name] = {"true": rec.label, "fault": d.fault, "confidence": d.confidence}
     return {"cases": n, "seed": args.seed + 1, **{k: _calibration_of(v) for k, v in per.items()}}
 
@@ -260,7 +257,7 @@ def _print_text(out: dict, labels: list[str]) -> None:
     if out.get("calibration"):
         cal = out["calibration"]
         rig = cal["rig_held_out"]
-        print(f"\n5. calibration of the fused confidence (ECE: mean |accuracy - confidence| over 5 bins)")
+        print("\n5. calibration of the fused confidence (ECE: mean |accuracy - confidence| over 5 bins)")
         rows = [(k, f"{rig[k]['accuracy']:.3f}", f"{rig[k]['mean_confidence']:.3f}", f"{rig[k]['ece']:.3f}",
                  f"{cal['cwru'][k]['accuracy']:.3f}", f"{cal['cwru'][k]['mean_confidence']:.3f}",
                  f"{cal['cwru'][k]['ece']:.3f}") for k in ABLATION]

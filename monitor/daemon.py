@@ -472,7 +472,7 @@ class Daemon:
                 last_check = time.monotonic()
             msg = t.recv(timeout=0.1)
             if msg is None:
-                if getattr(t, "finished", False):  # an MCAP replay that ran out
+                if t.finished:  # an MCAP replay that ran out
                     log.info("replay finished")
                     self.finished.set()
                     self._stop.wait()

@@ -101,6 +101,9 @@ class Transport(ABC):
 
     kind: ClassVar[str] = "abstract"
     Options: ClassVar[type[TransportOptions]] = TransportOptions
+    #: True once a finite source (an MCAP replay) has delivered its last message: `recv` then returns None
+    #: at once instead of waiting out its timeout. Live transports never finish.
+    finished: bool = False
 
     def __init__(self, options: Mapping[str, Any] | TransportOptions | None = None, **kwargs: Any) -> None:
         self._closed = True  # until _open succeeds, so shutdown() of a half-built transport is a no-op
@@ -178,7 +181,9 @@ class Transport(ABC):
             if msg is not None:
                 self.stats.received += 1
                 return msg
-            if deadline is not None and time.monotonic() >= deadline:
+            # An ended source has nothing to wait for (replay: spinning on it until the timeout cost up to
+            # 0.1 s of CPU at the end of every recording).
+            if self.finished or (deadline is not None and time.monotonic() >= deadline):
                 return None
         return None
 

@@ -429,7 +429,8 @@ class FastPredictor:
     scaler, the SVM, each tree, the calibrators (dataframe detection, tags, fitted checks), plus a
     LabelEncoder per call — ~4 ms of the fused verdict for 3 members, for microseconds of arithmetic.
     Here the structure is read once at load; per call the input is checked once (2-D, the fitted width,
-    finite — scikit-learn raises ``ValueError`` for NaN/inf, so does this) and the same numpy/libsvm
+    finite in the columns the model reads — its own path raises ``ValueError`` for NaN/inf there, so does
+    this) and the same numpy/libsvm
     operations run in the same order. Structures it does not reproduce (isotonic calibration, a binary
     problem, other estimators or pipeline steps) raise `_Unsupported` at construction, and the model
     keeps scikit-learn's path.
@@ -444,13 +445,15 @@ class FastPredictor:
                 raise _Unsupported("not a calibrated FaultClassifier")
             self.members.append((m, np.asarray(m.columns_), [_FastCalibrated(cc) for cc in calibrated]))
         self.n_features = int(model.n_features_in_)
+        self.columns = np.unique(np.concatenate([cols for _, cols, _ in self.members]))
 
     def _check(self, X) -> np.ndarray:
         X = np.asarray(X, dtype=np.float64)
         if X.ndim != 2 or X.shape[1] != self.n_features:
             raise ValueError(f"X has shape {X.shape}; the model expects (n_samples, {self.n_features})")
-        if not np.isfinite(X).all():
-            raise ValueError("Input X contains NaN or infinity.")
+        # Only the columns the model reads, as `models.classifiers` checks: the others may be uncomputed (NaN).
+        if not np.isfinite(X[:, self.columns]).all():
+            raise ValueError("Input X contains NaN or infinity in the features the model reads.")
         return X
 
     @staticmethod

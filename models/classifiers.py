@@ -117,6 +117,31 @@ def _folds(y: np.ndarray, groups: np.ndarray | None, n_splits: int, random_state
     return folds
 
 
+def columns_read(model) -> np.ndarray:
+    """Sorted column indices of X a fitted `FaultClassifier` or `EnsembleClassifier` reads."""
+    return np.unique(np.concatenate([m.columns_ for m in getattr(model, "members_", [model])]))
+
+
+def feature_names_read(model) -> tuple[str, ...] | None:
+    """Names (of `feature_names()`, in vector order) of the features a fitted model reads; None for a
+    model fitted without names (``features=None``: it reads columns, whatever they hold)."""
+    members = getattr(model, "members_", [model])
+    if any(m.features is None for m in members):
+        return None
+    names = feature_names()
+    return tuple(names[i] for i in columns_read(model))
+
+
+def _validated(est, X, columns: np.ndarray) -> np.ndarray:
+    """X checked as scikit-learn checks it (array, the fitted width), with NaN or inf refused in the
+    ``columns`` the model reads only: the live path leaves the feature groups no model reads uncomputed,
+    as NaN (`monitor.dsp.features.extract_features` ``groups``)."""
+    X = validate_data(est, X, reset=False, ensure_all_finite=False)
+    if not np.isfinite(X[:, columns]).all():
+        raise ValueError("Input X contains NaN or infinity in the features the model reads.")
+    return X
+
+
 class FaultClassifier(ClassifierMixin, BaseEstimator):
     """One calibrated, cross-validated fault classifier.
 
@@ -230,14 +255,14 @@ class FaultClassifier(ClassifierMixin, BaseEstimator):
         """Fraction of the used features whose median over the rows of X lies more than ``sigma``
         robust training standard deviations from the training median (0 = inside the training data)."""
         check_is_fitted(self)
-        X = validate_data(self, X, reset=False)
+        X = _validated(self, X, self.columns_)
         z = np.abs(np.median(X[:, self.columns_], axis=0) - self.train_median_) / self.train_scale_
         return float(np.mean(z > sigma))
 
     def predict_proba(self, X) -> np.ndarray:
         """Calibrated class probabilities, shape (n_samples, n_classes), columns in ``classes_`` order."""
         check_is_fitted(self)
-        X = validate_data(self, X, reset=False)
+        X = _validated(self, X, self.columns_)
         return self.model_.predict_proba(X[:, self.columns_])
 
     def predict(self, X) -> np.ndarray:
@@ -295,7 +320,7 @@ class EnsembleClassifier(ClassifierMixin, BaseEstimator):
     def member_proba(self, X) -> dict[str, np.ndarray]:
         """Each member's probabilities (columns in ``classes_`` order), by kind."""
         check_is_fitted(self)
-        X = validate_data(self, X, reset=False)
+        X = _validated(self, X, columns_read(self))
         return {m.kind: m.predict_proba(X) for m in self.members_}
 
     def predict_proba(self, X) -> np.ndarray:

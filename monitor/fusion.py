@@ -76,7 +76,8 @@ class ClassifierAssessor:
 
     The record in ``ctx.x`` is cut into windows of the model's training length (``window_s``, else the
     card's, else `models.training.window_length_s`: ≥ 1 s and 4/FTF; the whole record if shorter but
-    long enough) every half window; features at the refined shaft speed;
+    long enough) every half window; features at the refined shaft speed, only the groups the model reads
+    (``feature_groups``);
     the window probabilities are combined as the mean log-probability (`models.training.recording_verdicts`).
 
     Parameters
@@ -105,6 +106,12 @@ class ClassifierAssessor:
         self.window_s = window_s
         sha = str(self.card.get("sha256", "unsaved"))[:12]
         self.version = f"{sha}/features-{getattr(model, 'feature_version_', '?')}"
+        # Only the feature groups the model reads are computed (the shipped one reads the envelope group).
+        from models.classifiers import feature_names_read
+        from monitor.dsp.features import FEATURE_GROUPS, groups_of
+
+        names = feature_names_read(model) if hasattr(model, "columns_") or hasattr(model, "members_") else None
+        self.feature_groups = groups_of(names) if names else FEATURE_GROUPS
 
     def out_of_range(self, X: np.ndarray) -> tuple[bool, float]:
         """(out of range?, fraction of features beyond `OOR_SIGMA` training s.d.) of a record's windows."""
@@ -128,7 +135,7 @@ class ClassifierAssessor:
             # One window that is the whole record (the daemon's case): the diagnosis's rfft of it is the
             # features' rfft too.
             whole = len(windows) == 1 and windows[0].size == ctx.x.size
-            X = np.vstack([extract_features(w, ctx.fs, ctx.geometry, ctx.shaft_hz,
+            X = np.vstack([extract_features(w, ctx.fs, ctx.geometry, ctx.shaft_hz, groups=self.feature_groups,
                                             spectrum=ctx.spectrum if whole else None).values for w in windows])
         except InputError as exc:
             return Assessment(assessor=self.name, version=self.version, scores={},

@@ -25,6 +25,11 @@ Groups (issue 5):
 Rules that keep training and inference identical: every value is a float in a fixed order given by
 `feature_names()`; a model records `FEATURE_VERSION` and the names it was trained on and refuses a vector
 of another version. Any change to a computation or to the list bumps `FEATURE_VERSION`.
+
+The live path computes only the groups its model reads (``extract_features(groups=...)``, `groups_of`):
+the shipped classifier reads the envelope group alone, and the other three (the kurtogram above all) were
+a quarter of every window's feature time. A group left out is NaN in the vector, never a made-up value;
+the groups computed are bit-identical either way.
 """
 from __future__ import annotations
 
@@ -81,18 +86,43 @@ KURTOGRAM_LEVEL = 6
 KURTOGRAM_BAND_FACTOR = 3.0
 
 
+#: The groups of the module docstring, in vector order.
+FEATURE_GROUPS = ("time", "envelope", "kurtogram", "octave")
+
+
+def group_names(group: str) -> tuple[str, ...]:
+    """Names of one group's features, in vector order."""
+    if group == "time":
+        return TIME_FEATURES
+    if group == "envelope":
+        names = []
+        for fam, (nh, sb) in FAMILIES.items():
+            names += [f"env_{fam}_h{h}_snr_db" for h in range(1, nh + 1)]
+            if sb is not None:
+                names.append(f"env_{fam}_sb_{sb}_snr_db")
+        names += [f"env_{fam}_h1_log_mod" for fam in MOD_INDEX_FAMILIES]
+        names.append("env_log_kurtosis")
+        return tuple(names)
+    if group == "kurtogram":
+        return ("kurtogram_log_sk", "kurtogram_center_rel", "kurtogram_width_rel")
+    if group == "octave":
+        return tuple(f"octave_{k}_power_frac" for k in range(N_OCTAVES))
+    raise InputError(f"unknown feature group {group!r}: choose from {', '.join(FEATURE_GROUPS)}")
+
+
 def feature_names() -> tuple[str, ...]:
     """Names of the features in vector order (for `FEATURE_VERSION`)."""
-    names = list(TIME_FEATURES)
-    for fam, (nh, sb) in FAMILIES.items():
-        names += [f"env_{fam}_h{h}_snr_db" for h in range(1, nh + 1)]
-        if sb is not None:
-            names.append(f"env_{fam}_sb_{sb}_snr_db")
-    names += [f"env_{fam}_h1_log_mod" for fam in MOD_INDEX_FAMILIES]
-    names.append("env_log_kurtosis")
-    names += ["kurtogram_log_sk", "kurtogram_center_rel", "kurtogram_width_rel"]
-    names += [f"octave_{k}_power_frac" for k in range(N_OCTAVES)]
-    return tuple(names)
+    return tuple(n for g in FEATURE_GROUPS for n in group_names(g))
+
+
+def groups_of(names) -> tuple[str, ...]:
+    """The groups (in vector order) that hold the features ``names``: what a model reading them needs
+    computed. A name of no group raises `InputError`."""
+    names = set(names)
+    unknown = names - set(feature_names())
+    if unknown:
+        raise InputError(f"unknown feature names: {', '.join(sorted(unknown))}")
+    return tuple(g for g in FEATURE_GROUPS if names & set(group_names(g)))
 
 
 @dataclass(frozen=True)
@@ -102,16 +132,19 @@ class FeatureVector:
     Attributes
     ----------
     values : ndarray, shape (n_features,)
-        float64, in the order of ``names``; all finite.
+        float64, in the order of ``names``; finite in the ``groups`` computed, NaN in the others.
     names : tuple of str
         `feature_names()` of ``version``.
     version : str
         `FEATURE_VERSION` of the code that computed them.
+    groups : tuple of str
+        The `FEATURE_GROUPS` computed (all of them unless the caller asked for fewer).
     """
 
     values: np.ndarray
     names: tuple[str, ...]
     version: str = FEATURE_VERSION
+    groups: tuple[str, ...] = FEATURE_GROUPS
 
     def as_dict(self) -> dict[str, float]:
         return {n: float(v) for n, v in zip(self.names, self.values)}
@@ -120,8 +153,8 @@ class FeatureVector:
         return float(self.values[self.names.index(name)])
 
 
-def to_analysis_rate(x: np.ndarray, fs: float, spectrum: np.ndarray | None = None
-                     ) -> tuple[np.ndarray, np.ndarray, float]:
+def to_analysis_rate(x: np.ndarray, fs: float, spectrum: np.ndarray | None = None, *, samples: bool = True
+                     ) -> tuple[np.ndarray | None, np.ndarray, float]:
     """The window at the analysis rate: ``(y, Y, fa)`` — samples, their rfft, and the rate in Hz.
 
     Spectral resampling: Y is the rfft of ``x − mean(x)`` (``spectrum`` if given: the caller's, e.g.
@@ -132,6 +165,7 @@ def to_analysis_rate(x: np.ndarray, fs: float, spectrum: np.ndarray | None = Non
     zero mean. At ``fs == ANALYSIS_FS`` the window is returned as it is (its mean kept: every feature
     removes it), Y its rfft. ``fs`` below the
     analysis rate raises `InputError` (upsampling adds no information and fakes the top octaves).
+    ``samples=False`` skips the inverse transform (y is None) for a caller that needs only Y.
     """
     if fs < ANALYSIS_FS * (1 - 1e-9):
         raise InputError(
@@ -147,7 +181,7 @@ def to_analysis_rate(x: np.ndarray, fs: float, spectrum: np.ndarray | None = Non
     if m == n:
         return x, spectrum, float(fs)
     y_spec = spectrum[: m // 2 + 1] * (m / n)
-    return sfft.irfft(y_spec, m), y_spec, m * fs / n
+    return (sfft.irfft(y_spec, m) if samples else None), y_spec, m * fs / n
 
 
 def time_features(x: np.ndarray) -> np.ndarray:
@@ -210,12 +244,13 @@ def min_window_s(geometry: BearingGeometry, shaft_hz: float) -> float:
 
 
 def _snr_db(snr: float) -> float:
+    # min/max, not np.clip: the same value for a float, without numpy's ~5 µs per scalar call (29 a window)
     db = 20.0 * math.log10(snr) if snr > 0 else -math.inf
-    return float(np.clip(db, *SNR_RANGE_DB))
+    return float(min(max(db, SNR_RANGE_DB[0]), SNR_RANGE_DB[1]))
 
 
 def extract_features(x: np.ndarray, fs: float, geometry: BearingGeometry, shaft_hz: float, *,
-                     spectrum: np.ndarray | None = None) -> FeatureVector:
+                     spectrum: np.ndarray | None = None, groups: tuple[str, ...] = FEATURE_GROUPS) -> FeatureVector:
     """Feature vector of one window of one channel.
 
     Parameters
@@ -230,6 +265,9 @@ def extract_features(x: np.ndarray, fs: float, geometry: BearingGeometry, shaft_
         Shaft speed in Hz (as refined by the diagnosis where one runs).
     spectrum : ndarray, shape (n//2 + 1,), optional
         ``scipy.fft.rfft(x − mean(x))`` if the caller has it (the diagnosis's); computed otherwise.
+    groups : tuple of str
+        The `FEATURE_GROUPS` to compute (default all; a model's are `groups_of` its feature names). The
+        others are NaN; the window's checks (finite, not flat, long enough) apply whatever is asked.
 
     Returns
     -------
@@ -256,11 +294,36 @@ def extract_features(x: np.ndarray, fs: float, geometry: BearingGeometry, shaft_
             f"window of {x.size / fs:.3g} s is too short for the envelope features at {shaft_hz:.4g} Hz "
             f"shaft speed: need at least {need_s:.3g} s"
         )
-    y, spec, fa = to_analysis_rate(x, fs, spectrum)
-    n = y.size
-    res = fa / n
-    tf = time_features(y)
+    unknown = [g for g in groups if g not in FEATURE_GROUPS]
+    if unknown or not groups:
+        raise InputError(f"feature groups {list(groups)}: choose one or more of {', '.join(FEATURE_GROUPS)}")
+    y, spec, fa = to_analysis_rate(x, fs, spectrum, samples="time" in groups)
+    n = int(round(x.size * fa / fs))  # samples at the analysis rate (y.size)
+    values = {}
+    if "time" in groups:
+        values["time"] = time_features(y)
+    elif float(np.ptp(x)) <= 0.0:  # the flat-window check of time_features, which did not run
+        raise InputError("flat window: zero variance, no features can be computed")
+    if "envelope" in groups:
+        values["envelope"] = _envelope_features(spec, n, fa, freqs, shaft_hz)
+    if "kurtogram" in groups:
+        kg = kurtogram_from_rfft(spec, n, fa, max_level=KURTOGRAM_LEVEL,
+                                 min_bandwidth_hz=KURTOGRAM_BAND_FACTOR * (freqs.bpfi + shaft_hz))
+        values["kurtogram"] = np.array([math.log10(1.0 + max(kg.max_sk, 0.0)), kg.center_hz / fa,
+                                        (kg.band_hz[1] - kg.band_hz[0]) / fa])
+    if "octave" in groups:
+        values["octave"] = octave_power_fractions(spec)
+    for g, v in values.items():
+        if not np.all(np.isfinite(v)):
+            raise InputError(f"{g} features are not finite (degenerate window)")
+    values = np.concatenate([values[g] if g in values else np.full(len(group_names(g)), np.nan)
+                             for g in FEATURE_GROUPS])
+    return FeatureVector(values=values, names=feature_names(), groups=tuple(g for g in FEATURE_GROUPS if g in groups))
 
+
+def _envelope_features(spec: np.ndarray, n: int, fa: float, freqs, shaft_hz: float) -> np.ndarray:
+    """The envelope group (module docstring) from the window's rfft at the analysis rate."""
+    res = fa / n
     base = {"ftf": freqs.ftf, "shaft": shaft_hz, "bpfo": freqs.bpfo, "bpfi": freqs.bpfi,
             "bsf": freqs.bsf, "two_bsf": freqs.two_bsf}
     # Highest line read (harmonic + sideband, at the slip limit) plus the floor window above it
@@ -294,10 +357,4 @@ def extract_features(x: np.ndarray, fs: float, geometry: BearingGeometry, shaft_
     env += [math.log10(max(mods[f], 1e-12)) for f in MOD_INDEX_FAMILIES]
     # Peakiness of the envelope spectrum as a whole: many strong lines of any family raise it.
     env.append(math.log10(max(pearson_kurtosis(ses.amplitude), 1e-12)))
-    kg = kurtogram_from_rfft(spec, n, fa, max_level=KURTOGRAM_LEVEL,
-                             min_bandwidth_hz=KURTOGRAM_BAND_FACTOR * (freqs.bpfi + shaft_hz))
-    kgf = [math.log10(1.0 + max(kg.max_sk, 0.0)), kg.center_hz / fa, (kg.band_hz[1] - kg.band_hz[0]) / fa]
-    values = np.concatenate([tf, np.asarray(env), kgf, octave_power_fractions(spec)])
-    if not np.all(np.isfinite(values)):
-        raise InputError("features are not finite (degenerate window)")
-    return FeatureVector(values=values, names=feature_names())
+    return np.asarray(env)

@@ -202,6 +202,37 @@ def test_shipped_artifact_predicts_on_the_fast_path_bit_identically():
         assert np.array_equal(got[kind], ref[kind]), kind
 
 
+def test_the_shipped_model_needs_only_the_features_it_reads():
+    """The live path computes only the envelope group the shipped model reads (the rest NaN): the same
+    probabilities, on the fast path and on scikit-learn's, as from the full vector; NaN in a column the
+    model reads is still refused by both."""
+    from models.artifacts import load_classifier
+    from models.classifiers import EnsembleClassifier, feature_names_read
+    from monitor.dsp.features import extract_features, feature_names, groups_of
+    from monitor.benchmarks.diagnosis import FS, SHAFT_HZ, window
+    from simulator import lookup_bearing
+
+    model, _ = load_classifier()
+    read = feature_names_read(model)
+    assert groups_of(read) == ("envelope",)
+    g = lookup_bearing("6205")
+    full = np.vstack([extract_features(window(seed), FS, g, SHAFT_HZ).values for seed in range(3)])
+    part = np.vstack([extract_features(window(seed), FS, g, SHAFT_HZ, groups=("envelope",)).values
+                      for seed in range(3)])
+    assert np.isnan(part).any() and not np.isnan(full).any()
+    for fn in (model.member_proba, lambda X: EnsembleClassifier.member_proba(model, X)):
+        a, b = fn(full), fn(part)
+        for kind in a:
+            assert np.array_equal(a[kind], b[kind]), kind
+    assert model.out_of_range_fraction(part, 8.0) == model.out_of_range_fraction(full, 8.0)
+    bad = part.copy()
+    bad[0, feature_names().index(read[0])] = np.nan
+    for fn in (model.member_proba, lambda X: EnsembleClassifier.member_proba(model, X),
+               lambda X: model.out_of_range_fraction(X, 8.0)):
+        with pytest.raises(ValueError, match="features the model reads"):
+            fn(bad)
+
+
 def test_a_loaded_model_saves_again_without_its_fast_paths(tmp_path, fitted):
     """load_classifier attaches fast methods to the instance; saving that model again stores the
     estimator as trained (skops would refuse bound methods) and it loads with the same probabilities."""

@@ -164,3 +164,27 @@ def test_spectral_resampling_is_band_limited_interpolation():
     assert to_analysis_rate(z, 12000.0)[0] is not None and np.array_equal(to_analysis_rate(z, 12000.0)[0], z)
     with pytest.raises(InputError, match="below"):
         to_analysis_rate(z, 8000.0)
+
+
+def test_groups_left_out_are_nan_and_the_rest_unchanged():
+    """``groups=`` computes only the groups asked for, bit-identical to the full vector there, NaN
+    elsewhere; the window's own checks still run; an unknown group or name is refused."""
+    from monitor.dsp.features import FEATURE_GROUPS, group_names, groups_of
+
+    x = impulse_train(defect_frequencies(GEOM, SHAFT_HZ).bpfo)
+    full = extract_features(x, FS, GEOM, SHAFT_HZ)
+    assert full.groups == FEATURE_GROUPS
+    assert sum(len(group_names(g)) for g in FEATURE_GROUPS) == len(feature_names())
+    for groups in (("envelope",), ("time", "octave"), ("kurtogram",)):
+        part = extract_features(x, FS, GEOM, SHAFT_HZ, groups=groups)
+        assert part.groups == groups
+        inside = np.array([groups_of([n])[0] in groups for n in feature_names()])
+        assert np.array_equal(part.values[inside], full.values[inside])
+        assert np.isnan(part.values[~inside]).all()
+    assert groups_of(["rms", "env_bpfo_h1_snr_db"]) == ("time", "envelope")
+    with pytest.raises(InputError):
+        extract_features(x, FS, GEOM, SHAFT_HZ, groups=("spectrum",))
+    with pytest.raises(InputError):
+        extract_features(np.ones(x.size), FS, GEOM, SHAFT_HZ, groups=("envelope",))
+    with pytest.raises(InputError):
+        groups_of(["no_such_feature"])

@@ -136,7 +136,8 @@ def check_operating_states(states: list[OperatingStateSpec]) -> list[OperatingSt
 
 
 # ---------------------------------------------------------------------------------------------- measure
-def measure(samples: np.ndarray, fs: float, units: str, shaft_hz: float, iso: Iso20816Spec | None = None) -> dict[str, Any]:
+def measure(samples: np.ndarray, fs: float, units: str, shaft_hz: float, iso: Iso20816Spec | None = None, *,
+            spectrum: np.ndarray | None = None) -> dict[str, Any]:
     """The sample-based values of one window: overall RMS, ISO velocity r.m.s. and zone.
 
     Parameters
@@ -145,6 +146,7 @@ def measure(samples: np.ndarray, fs: float, units: str, shaft_hz: float, iso: Is
     fs : sample rate in Hz
     shaft_hz : the window's shaft speed (selects the ISO 20816-3 §4.3 measurement band)
     iso : machine group and support, or None (no zone)
+    spectrum : ``rfft(samples − mean(samples))`` if the caller has it (the diagnosis's: `monitor.pipeline`)
 
     Returns ``{"overall_rms", "velocity_rms_mm_s", "velocity_band_hz", "iso20816"?}``; the velocity is NaN
     (and no zone) when the window is too short or the band lies above Nyquist.
@@ -158,7 +160,8 @@ def measure(samples: np.ndarray, fs: float, units: str, shaft_hz: float, iso: Is
         out["velocity_rms_mm_s"] = math.nan
         return out
     scale = G_M_S2 if units == "g" else 1.0
-    v = velocity_rms(x * scale, fs, band_hz=(lo, hi))
+    # The transform is linear: a spectrum in g scales to m/s² like the samples (equal to rounding).
+    v = velocity_rms(x * scale, fs, band_hz=(lo, hi), spectrum=spectrum if spectrum is None or scale == 1.0 else spectrum * scale)
     out["velocity_rms_mm_s"] = v
     if iso is not None:
         z = iso20816_zone(v, iso.group, iso.support)

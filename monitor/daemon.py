@@ -61,7 +61,12 @@ def default_analyse(samples, fs, geometry, shaft_hz, *, provenance=None):
 def _analyse_and_measure(analyse: Analyse, samples, fs, geometry, shaft_hz, provenance, units, iso):
     """One window's diagnosis and its sample-based condition values (`monitor.condition.measure`), in
     whichever process runs the analysis: the velocity spectrum then costs the daemon's own process (ingest,
-    recording, publishing share its GIL) nothing either."""
+    recording, publishing share its GIL) nothing either. The default analysis shares the window's FFT
+    with the measurement (`monitor.pipeline.analyse_and_measure`)."""
+    if analyse is default_analyse:
+        from monitor.pipeline import analyse_and_measure
+
+        return analyse_and_measure(samples, fs, geometry, shaft_hz, units=units, iso=iso, provenance=provenance)
     d = analyse(samples, fs, geometry, shaft_hz, provenance=provenance)
     return d, measure(samples, fs, units, shaft_hz, iso)
 

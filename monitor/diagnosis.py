@@ -314,7 +314,7 @@ def required_duration_s(freqs: DefectFrequencies, resolution_hz: float | None) -
 def diagnose_signal(
     x: np.ndarray, fs: float, geometry: BearingGeometry, shaft_hz: float, *,
     config: DiagnosisConfig | None = None, assessors: Sequence[Assessor] = (),
-    provenance: dict[str, Any] | None = None,
+    provenance: dict[str, Any] | None = None, spectrum: np.ndarray | None = None,
 ) -> Diagnosis:
     """Diagnose one window of one channel.
 
@@ -333,6 +333,9 @@ def diagnose_signal(
         Extra assessors fused after the envelope assessor (see the module docstring).
     provenance : dict, optional
         Where the data came from (file, channel, ...), copied into the result.
+    spectrum : ndarray, shape (n//2 + 1,), optional
+        ``scipy.fft.rfft(x − mean(x))`` if the caller has it (`monitor.pipeline` shares it with the
+        window's condition values); computed otherwise.
 
     Raises
     ------
@@ -368,7 +371,9 @@ def diagnose_signal(
         return Diagnosis(fault="unknown", confidence=1.0, shaft_hz=None, shaft_hz_given=float(shaft_hz),
                          severity="unknown", reason=check.reason, model_versions=versions,
                          provenance={**prov, "sensor_problem": check.problem})
-    ctx = analyse(x, fs, geometry, float(shaft_hz), cfg)
+    if spectrum is not None and np.shape(spectrum) != (x.size // 2 + 1,):
+        raise InputError(f"spectrum of shape {np.shape(spectrum)} is not the rfft of a {x.size}-sample window")
+    ctx = analyse(x, fs, geometry, float(shaft_hz), cfg, spectrum)
     env = EnvelopeAssessor()
     all_assessors: list[Assessor] = [env, *assessors]
     results = [a(ctx) for a in all_assessors]
@@ -421,11 +426,13 @@ def _severity(index: float) -> Severity:
 
 
 def analyse(x: np.ndarray, fs: float, geometry: BearingGeometry, shaft_hz: float,
-            cfg: DiagnosisConfig) -> AnalysisContext:
-    """Steps 2–5 of the pipeline (module docstring): the shared context every assessor reads."""
+            cfg: DiagnosisConfig, spectrum: np.ndarray | None = None) -> AnalysisContext:
+    """Steps 2–5 of the pipeline (module docstring): the shared context every assessor reads;
+    ``spectrum`` the rfft of x − mean(x) if the caller has it."""
     n = x.size
-    xf = np.asarray(x, dtype=float)
-    spectrum = sfft.rfft(xf - xf.mean())
+    if spectrum is None:
+        xf = np.asarray(x, dtype=float)
+        spectrum = sfft.rfft(xf - xf.mean())
     df = fs / n
     mag = np.abs(spectrum)
     # One robust floor of |X| (blocks of 48 bins) serves the speed comb and the shaft-line editing.

@@ -198,7 +198,7 @@ def shipped_rsm(units: str = "m/s^2"):
 def fused_diagnosis(
     x: np.ndarray, fs: float, geometry: BearingGeometry, shaft_hz: float, *,
     parts: Sequence[str] = PARTS, classifier: ClassifierAssessor | None = None, rsm: Any = None,
-    provenance: dict | None = None, config=None,
+    provenance: dict | None = None, config=None, spectrum: np.ndarray | None = None,
 ) -> Diagnosis:
     """`diagnose_signal` with the chosen parts fused, and the disagreement / out-of-range guards.
 
@@ -209,6 +209,7 @@ def fused_diagnosis(
     classifier : a `ClassifierAssessor` (default: `shipped_classifier`) when ``"classifier"`` in parts.
     rsm : an `monitor.rsm_assessor.RsmAssessor` (default: `shipped_rsm`, a channel in m/s²) when ``"rsm"``
         in parts.
+    spectrum : the window's rfft of x − mean(x), if the caller has it (`diagnose_signal`).
     """
     from simulator.errors import InputError
 
@@ -220,7 +221,8 @@ def fused_diagnosis(
         assessors.append(rsm if rsm is not None else shipped_rsm())
     if "classifier" in parts:
         assessors.append(classifier if classifier is not None else shipped_classifier())
-    d = diagnose_signal(x, fs, geometry, shaft_hz, assessors=assessors, provenance=provenance, config=config)
+    d = diagnose_signal(x, fs, geometry, shaft_hz, assessors=assessors, provenance=provenance, config=config,
+                        spectrum=spectrum)
     if d.fault == "unknown":  # a sensor problem: nothing to fuse
         return d
     notes = d.provenance.get("assessor_notes", {})

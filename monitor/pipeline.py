@@ -1,7 +1,8 @@
 """The analysis every entry point runs: `diagnose`, `replay` and the daemon call `analyse_window`.
 
 One window of one channel → the fused `Diagnosis` of DESIGN.md: envelope matching, the response-surface
-residuals and the classifiers (`monitor.fusion`). The shipped model artifacts are loaded once per process
+residuals and the classifiers (`monitor.fusion`). The daemon's workers call `analyse_and_measure`: the
+same diagnosis and the window's condition values (`monitor.condition.measure`) from one FFT of it. The shipped model artifacts are loaded once per process
 (the daemon's worker processes each load them on their first window, or at warm-up) and never per window:
 loading the classifier artifact costs ~0.2 s, analysing a window a few ms.
 """
@@ -10,6 +11,7 @@ from __future__ import annotations
 from typing import Any, Sequence
 
 import numpy as np
+from scipy import fft as sfft
 
 from monitor.fusion import PARTS, fused_diagnosis, shipped_classifier, shipped_rsm
 
@@ -29,3 +31,18 @@ def analyse_window(samples: np.ndarray, fs: float, geometry, shaft_hz: float, *,
     """The fused diagnosis of one window (see the module docstring); ``parts`` for ablations."""
     return fused_diagnosis(samples, fs, geometry, shaft_hz, parts=parts,
                            rsm=shipped_rsm(units) if "rsm" in parts else None, provenance=provenance)
+
+
+def analyse_and_measure(samples: np.ndarray, fs: float, geometry, shaft_hz: float, *, units: str = "m/s^2",
+                        iso=None, provenance: dict[str, Any] | None = None):
+    """``(analyse_window(...), monitor.condition.measure(...))`` of one window, sharing its rfft: the
+    velocity r.m.s. needs the same transform the diagnosis starts with (0.13 ms at 25.6 kHz, 0.3 ms at
+    51.2 kHz). The values are those of the two calls made apart (tested)."""
+    from monitor.condition import measure
+
+    x = np.asarray(samples, dtype=float)
+    spectrum = None
+    if x.ndim == 1 and x.size and np.isfinite(x).all():  # else each call reports the bad window itself
+        spectrum = sfft.rfft(x - x.mean())
+    d = fused_diagnosis(x, fs, geometry, shaft_hz, rsm=shipped_rsm(units), provenance=provenance, spectrum=spectrum)
+    return d, measure(x, fs, units, shaft_hz, iso, spectrum=spectrum)

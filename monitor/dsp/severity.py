@@ -67,11 +67,13 @@ def iso20816_zone(velocity_rms_mm_s: float, group: MachineGroup = "group2", supp
     return SeverityZone(zone, v, (ab, bc, cd), group, support)
 
 
-def velocity_rms(accel_m_s2: np.ndarray, fs: float, *, band_hz: tuple[float, float] = (10.0, 1000.0)) -> float:
+def velocity_rms(accel_m_s2: np.ndarray, fs: float, *, band_hz: tuple[float, float] = (10.0, 1000.0),
+                 spectrum: np.ndarray | None = None) -> float:
     """Velocity r.m.s. in mm/s over ``band_hz`` from acceleration in m/s².
 
     Integration in the frequency domain, V(f) = A(f) / (j·2πf) for f inside the band and 0 outside (an
-    ideal band-pass), with the r.m.s. by Parseval's theorem over the one-sided spectrum.
+    ideal band-pass), with the r.m.s. by Parseval's theorem over the one-sided spectrum. ``spectrum``:
+    ``rfft(a − mean(a))`` in m/s² if the caller has it (the diagnosis's, `monitor.pipeline`).
     """
     a = np.asarray(accel_m_s2, dtype=float)
     if a.ndim != 1 or a.size < 16:
@@ -82,7 +84,12 @@ def velocity_rms(accel_m_s2: np.ndarray, fs: float, *, band_hz: tuple[float, flo
     if hi > fs / 2:
         raise InputError(f"band top {hi:g} Hz is above the Nyquist frequency {fs / 2:g} Hz")
     n = a.size
-    spec = sfft.rfft(a - a.mean())
+    if spectrum is None:
+        spec = sfft.rfft(a - a.mean())
+    elif np.shape(spectrum) != (n // 2 + 1,):
+        raise InputError(f"spectrum of shape {np.shape(spectrum)} is not the rfft of a {n}-sample window")
+    else:
+        spec = spectrum
     df = fs / n
     # The bins with lo <= f <= hi (1e-9 of a bin of slack for band edges that fall on a bin).
     i0 = max(1, math.ceil(lo / df - 1e-9))

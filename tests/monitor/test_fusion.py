@@ -180,3 +180,30 @@ def test_shipped_artifacts_by_default_on_a_bundled_sample():
     assert d.model_versions["classifier"].endswith(f"/features-{FEATURE_VERSION}")
     # The RSM surfaces are for the paper's bearing: on a 6205 the RSM abstains and says why.
     assert d.provenance["assessor_notes"]["rsm"]["applicable"] is False
+
+
+def test_analyse_and_measure_shares_the_fft_and_changes_nothing():
+    """The daemon workers' `analyse_and_measure` takes one FFT for the diagnosis and the condition values:
+    the same diagnosis and values as `analyse_window` and `measure` called apart (bit for bit in m/s²; in
+    g the spectrum is scaled instead of the samples, equal to rounding)."""
+    from monitor.condition import Iso20816Spec, measure
+    from monitor.pipeline import analyse_and_measure, analyse_window
+    from simulator.defects import Defect
+    from simulator.geometry import lookup_bearing
+    from simulator.rig import Rig
+
+    fs = 25_600.0
+    rig = Rig(defects=[Defect(kind="outer")], rpm=5000, fs=fs, sensor=True)
+    rig.read(int(fs))
+    x = rig.read(int(fs)).accel_ms2[:, 0].copy()
+    g, shaft = lookup_bearing("kankar2011"), 5000 / 60
+    iso = Iso20816Spec(group="group2", support="rigid")
+    d, m = analyse_and_measure(x, fs, g, shaft, units="m/s^2", iso=iso, provenance={"key": "k"})
+    assert d.model_dump() == analyse_window(x, fs, g, shaft, provenance={"key": "k"}).model_dump()
+    assert m == measure(x, fs, "m/s^2", shaft, iso)
+    assert d.fault == "outer_race" and m["velocity_rms_mm_s"] > 0
+    xg = x / 9.80665
+    _, mg = analyse_and_measure(xg, fs, g, shaft, units="g", iso=iso)
+    assert mg["velocity_rms_mm_s"] == pytest.approx(measure(xg, fs, "g", shaft, iso)["velocity_rms_mm_s"], rel=1e-12)
+    with pytest.raises(InputError):  # a bad window is refused as the diagnosis refuses it
+        analyse_and_measure(np.full(x.size, np.nan), fs, g, shaft)

@@ -109,9 +109,26 @@ class RigSurfaces:
                        for h in HYPOTHESES}
         except (KeyError, TypeError) as exc:
             raise InputError(f"malformed rig surface bundle: {exc}") from None
+        self._plans: dict[tuple, tuple] = {}
 
     def surface(self, hypothesis: str, response: str) -> FittedSurface:
         return self._s[hypothesis][response]
+
+    def predict_together(self, hypothesis: str, responses: Sequence[str], points: Mapping[str, np.ndarray]
+                         ) -> np.ndarray:
+        """``predict_model_scale`` of the hypothesis's surfaces of ``responses`` at the same points, shape
+        (n, len(responses)): one design matrix and one product when they share the design. Which they do,
+        and their coefficient matrix, is worked out once per (hypothesis, responses): every window asks
+        for the same four, and rebuilding the keys and columns each time was half the evidence's cost."""
+        key = (hypothesis, tuple(responses))
+        plan = self._plans.get(key)
+        if plan is None:  # a race between analysis threads only computes the same plan twice
+            surfs = [self.surface(hypothesis, r) for r in responses]
+            plan = self._plans[key] = (surfs, _shared_coefficients(surfs))
+        surfs, coefficients = plan
+        if coefficients is None:
+            return np.column_stack([s.predict_model_scale(points) for s in surfs])
+        return surfs[0].design_matrix(points) @ coefficients
 
     @property
     def speed_range_rpm(self) -> tuple[float, float]:
@@ -150,12 +167,12 @@ def applicability(surfaces: RigSurfaces, *, rpm: float, fs: float | None = None,
     return reasons
 
 
-def _predict_together(surfs: Sequence[FittedSurface], points: Mapping[str, np.ndarray]) -> np.ndarray:
-    """``predict_model_scale`` of several surfaces at the same points, shape (n, len(surfs)): one design
-    matrix for all when they share it (every response of one hypothesis does), one product."""
+def _shared_coefficients(surfs: Sequence[FittedSurface]) -> np.ndarray | None:
+    """The coded coefficients of ``surfs`` as columns, shape (p, len(surfs)), if they share one design
+    matrix (every response of one hypothesis does); None if they do not."""
     if all(s.design_key == surfs[0].design_key for s in surfs):
-        return surfs[0].design_matrix(points) @ np.column_stack([s.coefficients for s in surfs])
-    return np.column_stack([s.predict_model_scale(points) for s in surfs])
+        return np.column_stack([s.coefficients for s in surfs])
+    return None
 
 
 def rsm_evidence(surfaces: RigSurfaces, measured: Mapping[str, float], *, rpm: float, fs: float | None = None,
@@ -192,7 +209,7 @@ def rsm_evidence(surfaces: RigSurfaces, measured: Mapping[str, float], *, rpm: f
             widths = np.linspace(lo, hi, n_width)
             pts = {"S": widths, "D": np.full(n_width, float(rpm))}
         surfs = [surfaces.surface(hyp, r) for r in used]
-        pred = _predict_together(surfs, pts)  # (n points, n responses), log10 scale
+        pred = surfaces.predict_together(hyp, used, pts)  # (n points, n responses), log10 scale
         z = {}
         for j, (r, s) in enumerate(zip(used, surfs)):
             sd = s.std_dev if s.std_dev else float("nan")

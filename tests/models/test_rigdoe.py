@@ -191,7 +191,9 @@ def test_rsm_assessor_measures_from_the_diagnosis_spectrum():
 def test_surfaces_of_one_hypothesis_predict_together_as_one_by_one():
     # rsm_evidence evaluates all responses of a hypothesis with one design matrix (they share terms and
     # coding); the same numbers as each surface's own predict_model_scale, to rounding (1e-12 relative).
-    from models.rigsurface import HYPOTHESES, _predict_together
+    import json
+
+    from models.rigsurface import HYPOTHESES, SHIPPED, RigSurfaces, _shared_coefficients
 
     b = load_bundle()
     pts = {"S": np.linspace(0.5, 2.0, 7), "D": np.full(7, 3210.0)}
@@ -199,11 +201,16 @@ def test_surfaces_of_one_hypothesis_predict_together_as_one_by_one():
         surfs = [b.surface(hyp, r) for r in b.responses]
         assert len({s.design_key for s in surfs}) == 1
         p = pts if hyp != "healthy" else {"D": pts["D"][:1]}
-        together = _predict_together(surfs, p)
         alone = np.column_stack([s.predict_model_scale(p) for s in surfs])
-        np.testing.assert_allclose(together, alone, rtol=1e-12, atol=0)
-    # Surfaces with different designs (healthy: D only; a defect: S and D) are evaluated one by one.
-    mixed = [b.surface("healthy", b.responses[0]), b.surface("outer_race", b.responses[0])]
-    assert mixed[0].design_key != mixed[1].design_key
-    np.testing.assert_array_equal(_predict_together(mixed, pts),
+        for _ in range(2):  # the cached plan gives the same as the first call
+            np.testing.assert_allclose(b.predict_together(hyp, b.responses, p), alone, rtol=1e-12, atol=0)
+    # Surfaces with different designs (a hypothesis whose first response has the healthy surface's D-only
+    # design, the others S and D) are evaluated one by one.
+    data = json.loads(SHIPPED.read_text(encoding="utf-8"))
+    r0 = data["responses"][0]
+    data["surfaces"]["outer_race"][r0] = data["surfaces"]["healthy"][r0]
+    mixed_bundle = RigSurfaces(data)
+    mixed = [mixed_bundle.surface("outer_race", r) for r in mixed_bundle.responses]
+    assert _shared_coefficients(mixed) is None
+    np.testing.assert_array_equal(mixed_bundle.predict_together("outer_race", mixed_bundle.responses, pts),
                                   np.column_stack([s.predict_model_scale(pts) for s in mixed]))

@@ -14,6 +14,7 @@ exp(−(1.177·3)²/2) ≈ 2·10⁻³ and 4× with ≈ 1.5·10⁻⁵.
 """
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -167,7 +168,288 @@ def match_family(
     -------
     FamilyMatch
         Lines beyond the spectrum's range are omitted (a family always has its fundamental, or raises).
+
+    Notes
+    -----
+    All lines of the family are found in one compiled pass (`_compile_family_kernel`: the same peak search,
+    the same ring of bins and its median by selection instead of numpy's partition, the same float64
+    arithmetic), bit for bit the numbers of `_match_family_numpy`, the line-by-line form with `peak_near`
+    and `local_floor` (tests/monitor/dsp/test_peaks_fast.py), ~3x faster (~15 µs a family against ~55).
+    The first call in a process loads the kernel from numba's disk cache (compiles it once, ~2 s):
+    `warm_up` does it at start-up. Inputs other than float64 arrays and Python/np.float64 numbers take
+    the numpy form.
     """
+    if not ((math.isfinite(f0_hz) if type(f0_hz) is float else np.isfinite(f0_hz)) and f0_hz > 0):
+        raise InputError(f"expected frequency must be positive, got {f0_hz!r}")
+    kernel = _FAMILY_KERNEL if _FAMILY_KERNEL is not None else _family_kernel()
+    args = _kernel_args(kernel, freqs_hz, amplitude, f0_hz, harmonics, tolerance, sideband_hz, resolution_hz, floor)
+    if args is None or type(name) is not str or type(sideband_name) is not str:
+        return _match_family_numpy(freqs_hz, amplitude, name, f0_hz, harmonics=harmonics, tolerance=tolerance,
+                                   sideband_hz=sideband_hz, sideband_name=sideband_name,
+                                   resolution_hz=resolution_hz, floor=floor)
+    out = np.empty((max(int(harmonics), 1) * 3, 6))
+    code = kernel(*args, out)
+    if code == -1:
+        f_top = float(freqs_hz[-1])
+        raise InputError(f"{name} at {f0_hz:.4g} Hz lies outside the spectrum (up to {f_top:.4g} Hz)")
+    if code < 0:  # an input the kernel does not decide (NaN positions, an empty search region): as before
+        return _match_family_numpy(freqs_hz, amplitude, name, f0_hz, harmonics=harmonics, tolerance=tolerance,
+                                   sideband_hz=sideband_hz, sideband_name=sideband_name,
+                                   resolution_hz=resolution_hz, floor=floor)
+    nh, n = divmod(code, _ROWS)
+    names = _line_names(name, sideband_name, int(harmonics))
+    lines = [_line(names[int(r[5])], r[0], r[1], r[2], r[3], r[4]) for r in out[:n].tolist()]
+    fm = _new(FamilyMatch)
+    fm.__dict__.update(name=name, expected_hz=float(f0_hz), harmonics=tuple(lines[:nh]), sidebands=tuple(lines[nh:]))
+    return fm
+
+
+_ROWS = 1 << 40  # the kernel returns (number of harmonics) * _ROWS + (number of lines)
+
+
+@functools.lru_cache(maxsize=256)
+def _line_names(name: str, sideband_name: str, harmonics: int) -> tuple[str, ...]:
+    """Line names by the kernel's code 3·(h − 1) + (0 harmonic h, 1 its lower, 2 its upper sideband)."""
+    return tuple(f"{name}*{h}{tag}" for h in range(1, max(harmonics, 1) + 1)
+                 for tag in ("", f"-{sideband_name}", f"+{sideband_name}"))
+
+
+_new = object.__new__
+
+
+def _line(name: str, expected_hz: float, found_hz: float, amplitude: float, floor: float, snr: float) -> Line:
+    """``Line(name, ...)``: the same object (same fields, same ``__dict__``), without the frozen dataclass's
+    ``__init__`` (one ``object.__setattr__`` per field, ~0.8 µs a line against ~0.3). `FamilyMatch` likewise."""
+    ln = _new(Line)
+    ln.__dict__.update(name=name, expected_hz=expected_hz, found_hz=found_hz, amplitude=amplitude, floor=floor,
+                       snr=snr)
+    return ln
+
+
+_FAMILY_KERNEL = None
+_nb_median = _nb_line = None  # set by _compile_family_kernel
+
+
+def _family_kernel():
+    """The compiled family kernel (`_compile_family_kernel`), or False if numba cannot compile it (e.g. a
+    read-only install with no writable cache directory): `match_family` then takes the numpy form."""
+    global _FAMILY_KERNEL
+    if _FAMILY_KERNEL is None:
+        try:
+            _FAMILY_KERNEL = _compile_family_kernel()
+        except Exception:
+            _FAMILY_KERNEL = False
+    return _FAMILY_KERNEL
+
+
+def warm_up() -> None:
+    """Load (or compile, cached on disk) the family kernel now, so that the first window does not pay it."""
+    f = np.arange(512) * 0.5
+    a = np.ones(512)
+    match_family(f, a, "x", 50.0, harmonics=2, sideband_hz=5.0)
+    match_family(f, a, "x", 50.0, harmonics=2, sideband_hz=5.0, floor=a)
+
+
+def _plain(v) -> bool:
+    return type(v) is float or type(v) is int or type(v) is np.float64
+
+
+def _kernel_args(kernel, freqs_hz, amplitude, f0_hz, harmonics, tolerance, sideband_hz, resolution_hz, floor):
+    """The kernel's arguments, computed exactly as `_match_family_numpy` computes them, or None if the inputs
+    need the numpy form to give the same numbers and errors (other dtypes, non-float Python numbers whose
+    arithmetic would differ, non-finite parameters, mismatched arrays)."""
+    if kernel is False:
+        return None
+    if not (type(freqs_hz) is np.ndarray and type(amplitude) is np.ndarray and freqs_hz.ndim == 1
+            and amplitude.ndim == 1 and freqs_hz.size == amplitude.size and amplitude.size >= 2
+            and freqs_hz.dtype == np.float64 and amplitude.dtype == np.float64
+            and freqs_hz.flags.c_contiguous and amplitude.flags.c_contiguous):
+        return None
+    if floor is None:
+        fl_arr, use_floor = amplitude, False
+    elif (type(floor) is np.ndarray and floor.ndim == 1 and floor.size >= 1 and floor.dtype == np.float64
+          and floor.flags.c_contiguous):
+        fl_arr, use_floor = floor, True
+    else:
+        return None
+    if not (_plain(f0_hz) and _plain(tolerance) and (resolution_hz is None or _plain(resolution_hz))
+            and (sideband_hz is None or _plain(sideband_hz)) and isinstance(harmonics, (int, np.integer))):
+        return None
+    # .item(): the same doubles as float(freqs_hz[1] - freqs_hz[0]), without numpy scalars.
+    step = freqs_hz.item(1) - freqs_hz.item(0)
+    res = step if resolution_hz is None else float(resolution_hz)
+    f_top = freqs_hz.item(-1)
+    half_width = max(40.0 * res, 0.2 * f0_hz)
+    search0 = max(tolerance * f0_hz, 1.5 * res)
+    sb = float(sideband_hz) if sideband_hz is not None and sideband_hz > 0 else 0.0
+    # An int search width (an int tolerance times an int f0) is exact integer arithmetic in the numpy form;
+    # everything else here is a float (np.float64 is one: the same double arithmetic). A finite sum means
+    # every term is finite.
+    if not (isinstance(search0, float) and step > 0 and math.isfinite(step + res + f_top + half_width + search0 + sb)):
+        return None
+    return (freqs_hz, amplitude, fl_arr, use_floor, float(f0_hz), int(harmonics), float(search0), 1.5 * res,
+            sb, res, float(half_width), f_top, step)
+
+
+def _compile_family_kernel():
+    # The kernels call each other through module globals, not closure cells: numba's disk cache keys a
+    # closure on its cells' contents, and a dispatcher in a cell would make every process recompile (~2 s).
+    global _nb_median, _nb_line
+    from numba import njit
+
+    @njit(cache=True, nogil=True)
+    def median_inplace(a, n):
+        """np.median of a[:n] (reordered; no NaN in it): quickselect of the middle order statistic(s), whose
+        value does not depend on the selection algorithm."""
+        h = n // 2
+        lo = 0
+        hi = n - 1
+        while hi > lo:
+            pivot = a[(lo + hi) >> 1]
+            i = lo
+            j = hi
+            while i <= j:
+                while a[i] < pivot:
+                    i += 1
+                while a[j] > pivot:
+                    j -= 1
+                if i <= j:
+                    t = a[i]
+                    a[i] = a[j]
+                    a[j] = t
+                    i += 1
+                    j -= 1
+            if h <= j:
+                hi = j
+            elif h >= i:
+                lo = i
+            else:
+                break
+        # Now a[:h] <= a[h] <= a[h+1:].
+        if n % 2:
+            return a[h]
+        m = a[0]
+        for i in range(1, h):
+            if a[i] > m:
+                m = a[i]
+        return (m + a[h]) / 2.0
+
+    @njit(cache=True, nogil=True)
+    def one_line(freqs, amp, floor, use_floor, buf, expected, search, res, half_width, f_top, step, row, out):
+        """Line at ``expected`` into out[row, :5]: 1 written, 0 outside the spectrum, -2 undecided."""
+        if not (abs(expected) < np.inf):
+            return -2
+        if expected + search + half_width > f_top or expected - search <= 0:
+            return 0
+        size = amp.size
+        # peak_near
+        lo = max(1, int(math.floor((expected - search) / step)))
+        hi = min(size, int(math.ceil((expected + search) / step)) + 1)
+        if hi <= lo:
+            return -2
+        i = lo
+        m = amp[lo]
+        if not np.isnan(m):
+            for j in range(lo + 1, hi):
+                v = amp[j]
+                if np.isnan(v):
+                    i = j
+                    break
+                if v > m:
+                    m = v
+                    i = j
+        found = freqs[i]
+        a = amp[i]
+        if use_floor:
+            k = min(floor.size - 1, int(np.rint(found / step)))
+            fl = floor[k]
+        else:
+            # local_floor(expected, half_width, guard = search + 2 res)
+            guard = search + 2.0 * res
+            lo = max(1, int(math.floor((expected - half_width) / step)))
+            hi = min(size, int(math.ceil((expected + half_width) / step)) + 1)
+            glo = max(lo, int(math.ceil((expected - guard) / step)))
+            ghi = min(hi, int(math.floor((expected + guard) / step)) + 1)
+            if glo < 0 or ghi < 0:
+                return -2  # negative slice bounds: leave them to numpy
+            n = 0
+            nan = False
+            for j in range(lo, min(glo, size)):
+                v = amp[j]
+                nan |= v != v
+                buf[n] = v
+                n += 1
+            for j in range(ghi, hi):
+                v = amp[j]
+                nan |= v != v
+                buf[n] = v
+                n += 1
+            fl = _nb_median(buf, n) if n >= 4 and not nan else np.nan
+        # min(amp / fl, MAX_SNR) if fl > 0 else (MAX_SNR if amp > 0 else 0.0), NaN ratios kept as min does
+        if fl > 0:
+            r = a / fl
+            snr = MAX_SNR if MAX_SNR < r else r
+        else:
+            snr = MAX_SNR if a > 0 else 0.0
+        out[row, 0] = expected
+        out[row, 1] = found
+        out[row, 2] = a
+        out[row, 3] = fl
+        out[row, 4] = snr
+        return 1
+
+    _nb_median = median_inplace
+    _nb_line = one_line
+
+    @njit(cache=True, nogil=True)
+    def kernel(freqs, amp, floor, use_floor, f0, harmonics, search0, narrow, sb, res, half_width, f_top, step,
+               out):
+        """Rows of out: (expected, found, amplitude, floor, snr, name code (`_line_names`)) — the harmonics,
+        then the -/+ sidebands of each; returns harmonics·_ROWS + rows, -1 if the fundamental is outside the
+        spectrum, -2 undecided."""
+        buf = np.empty(amp.size)
+        r = _nb_line(freqs, amp, floor, use_floor, buf, f0, search0, res, half_width, f_top, step, 0, out)
+        if r == 0:
+            return -1
+        if r < 0:
+            return r
+        out[0, 5] = 0.0
+        nh = 1
+        anchor = out[0, 1]
+        for h in range(2, harmonics + 1):
+            r = _nb_line(freqs, amp, floor, use_floor, buf, h * anchor, narrow, res, half_width, f_top, step,
+                         nh, out)
+            if r < 0:
+                return r
+            if r == 0:
+                break
+            out[nh, 5] = 3.0 * (h - 1)
+            nh += 1
+        row = nh
+        if sb > 0:
+            for k in range(nh):
+                fk = out[k, 1]
+                for side in (1, 2):
+                    sign = -1.0 if side == 1 else 1.0
+                    r = _nb_line(freqs, amp, floor, use_floor, buf, fk + sign * sb, narrow, res, half_width,
+                                 f_top, step, row, out)
+                    if r < 0:
+                        return r
+                    if r == 1:
+                        out[row, 5] = out[k, 5] + side
+                        row += 1
+        return nh * _ROWS + row
+
+    return kernel
+
+
+def _match_family_numpy(
+    freqs_hz: np.ndarray, amplitude: np.ndarray, name: str, f0_hz: float, *, harmonics: int = 3,
+    tolerance: float = 0.03, sideband_hz: float | None = None, sideband_name: str = "fr",
+    resolution_hz: float | None = None, floor: np.ndarray | None = None,
+) -> FamilyMatch:
+    """`match_family`, one line at a time with `peak_near` and `local_floor` (the reference form; used when
+    the kernel is not available or the inputs are not plain float64 arrays and Python numbers)."""
     if not (np.isfinite(f0_hz) and f0_hz > 0):
         raise InputError(f"expected frequency must be positive, got {f0_hz!r}")
     step = float(freqs_hz[1] - freqs_hz[0])
@@ -210,6 +492,8 @@ def match_family(
                 if sb is not None:
                     sides.append(sb)
     return FamilyMatch(name, float(f0_hz), tuple(found), tuple(sides))
+
+
 
 
 def refine_frequency(

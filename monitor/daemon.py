@@ -89,6 +89,11 @@ def _warm_worker(specs: tuple = ()) -> int:
     return os.getpid()
 
 
+def _encode(obj: Any) -> bytes:
+    """A published message's payload: JSON of a pydantic model or of a plain dict."""
+    return obj.model_dump_json().encode() if hasattr(obj, "model_dump_json") else json.dumps(obj).encode()
+
+
 class WindowBuffer:
     """Consecutive samples of one channel cut into windows of ``length`` samples every ``hop`` samples.
 
@@ -215,6 +220,7 @@ class Daemon:
         self._pub_lock = threading.Lock()
         self.engine = AlertEngine(config.alerting)
         self.by_key = config.raw_keys()
+        self._axes = {k: keys.parse_raw_key(k).axis for k in self.by_key}  # parsed once, not per block
         self.channels = {k: ChannelStats(b.id) for k, b in self.by_key.items()}
         self.primary = {b.raw_keys(self.site)[0] for b in config.bearings}
         w = config.windows
@@ -517,7 +523,7 @@ class Daemon:
             problem = f"block of {header.n} samples, limit {self.config.limits.max_block_samples}"
         else:
             try:
-                samples = wire.decode(payload).samples
+                samples = wire.decode_samples(payload, header)
             except wire.WireError as exc:  # float32 NaN/inf: the sensor chain's fault, not the link's
                 problem = str(exc)
         if problem is not None:
@@ -552,7 +558,7 @@ class Daemon:
             length = max(1, round(self._window_spec[0] * header.fs))
             hop = max(1, min(length, round(self._window_spec[1] * header.fs)))
             buf = self._buffers[key] = WindowBuffer(length, hop)
-        axis = keys.parse_raw_key(key).axis
+        axis = self._axes[key]
         for x, t0 in buf.push(samples, header.t0_ns, header.fs):
             order_key, index = key, ch.windows
             if self._order_globally:
@@ -761,7 +767,10 @@ class Daemon:
             self.on_event("alert", alert.model_dump(mode="json"))
 
     def _publish(self, key: str, obj: Any, log_time_ns: int, schema: str | None = None) -> None:
-        data = obj.model_dump_json().encode() if hasattr(obj, "model_dump_json") else json.dumps(obj).encode()
+        # Encoded only for a publisher (a replay without --publish has none; the recorder encodes its own).
+        data = None
+        if self.publisher is not None:
+            data = _encode(obj)
         if self.recorder is not None:
             try:
                 self.recorder.write_json(key, obj, log_time_ns=log_time_ns, schema_name=schema)
@@ -771,6 +780,8 @@ class Daemon:
             pub = self.publisher
             if pub is None:
                 return
+            if data is None:  # a publisher (re)opened since the check above
+                data = _encode(obj)
             try:
                 pub.send(key, data)
             except TransportError as exc:

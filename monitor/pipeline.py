@@ -19,11 +19,12 @@ from monitor.fusion import PARTS, fused_diagnosis, shipped_classifier, shipped_r
 def warm_up() -> None:
     """Load every model and compiled kernel now (worker start-up), so that the first window is not the slow
     one."""
-    from monitor.dsp import kurtogram
+    from monitor.dsp import kurtogram, peaks
 
     shipped_classifier()
     shipped_rsm()
     kurtogram.warm_up()
+    peaks.warm_up()
 
 
 def analyse_window(samples: np.ndarray, fs: float, geometry, shaft_hz: float, *, units: str = "m/s^2",

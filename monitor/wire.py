@@ -162,16 +162,24 @@ def decode(payload: bytes | bytearray | memoryview, channel: str = "ch0") -> Blo
         Channel id for the block (the wire carries it in the key, not in the payload).
     """
     h = decode_header(payload)
+    return Block(decode_samples(payload, h), h.fs, h.t0_ns, channel, h.units, h.seq, ("wire.decode",))
+
+
+def decode_samples(payload: bytes | bytearray | memoryview, header: Header) -> np.ndarray:
+    """The samples of a payload whose ``header`` the caller has parsed with `decode_header`, in physical
+    units: what `decode` puts in its Block, without a second header parse and the Block's checks and
+    copy (the daemon's ingest: 5-10 blocks per window). Raises `WireError` as `decode` does."""
+    h = header
     raw = np.frombuffer(payload, dtype=h.dtype, count=h.n, offset=HEADER_SIZE)
     if h.dtype_code == DTYPE_INT16:
-        samples = raw * h.scale  # float64: int16 * scale exactly representable to ~1e-16 relative
-    else:
-        if not np.all(np.isfinite(raw)):
-            raise WireError(f"float32 block seq {h.seq} holds NaN or inf samples")
-        samples = raw if h.scale == 1.0 else raw * np.float32(h.scale)
-        if not np.all(np.isfinite(samples)):
-            raise WireError(f"float32 block seq {h.seq} overflows when scaled by {h.scale}")
-    return Block(samples, h.fs, h.t0_ns, channel, h.units, h.seq, ("wire.decode",))
+        return raw * h.scale  # float64: int16 * scale exactly representable to ~1e-16 relative
+    if not np.all(np.isfinite(raw)):
+        raise WireError(f"float32 block seq {h.seq} holds NaN or inf samples")
+    samples = raw if h.scale == 1.0 else raw * np.float32(h.scale)
+    if not np.all(np.isfinite(samples)):
+        raise WireError(f"float32 block seq {h.seq} overflows when scaled by {h.scale}")
+    return samples
+
 
 
 def auto_scale(samples: np.ndarray) -> float:

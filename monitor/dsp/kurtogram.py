@@ -164,13 +164,17 @@ def kurtogram_from_rfft(
         buf = np.zeros((padded, length), dtype=np.complex64)
         buf[:rows, :m] = spec32[j0 * m: nb * m].reshape(rows, m)
         c = sfft.ifft(buf, axis=1, overwrite_x=True)
-        sk = _spectral_kurtosis(c, rows)
-        sk = np.concatenate([np.full(j0, np.nan), np.where(np.isfinite(sk), sk, np.nan)])
+        sk_rows = _spectral_kurtosis(c, rows)
+        # NaN for the bands left out and any non-finite estimate; the largest finite one, the first if
+        # tied, as np.nanargmax would pick it (np.nanargmax and np.concatenate cost ~25 µs a level here).
+        ok = np.isfinite(sk_rows)
+        sk = np.full(nb, np.nan)
+        sk[j0:][ok] = sk_rows[ok]
         levels.append(level)
         sks.append(sk)
         widths.append(width_hz)
-        if np.any(np.isfinite(sk)):
-            j = int(np.nanargmax(sk))
+        if ok.any():
+            j = j0 + int(np.argmax(np.where(ok, sk_rows, -np.inf)))
             if sk[j] > best[0]:
                 # For an odd n the last band's bins end half a bin above fs/2: its edge is Nyquist.
                 best = (float(sk[j]), level, j, (j * m * df, min((j + 1) * m * df, 0.5 * fs)))

@@ -285,6 +285,10 @@ class Daemon:
             # Start every worker now (fail fast, and keep start-up cost out of the first windows' latency).
             for f in [self._pool.submit(os.getpid) for _ in range(cfg.limits.analysis_processes)]:
                 f.result(timeout=60)
+            if self.analyse is default_analyse:
+                # Results come back as monitor.diagnosis.Diagnosis: unpickling the first one imported that
+                # module (and built its pydantic models) here, ~40 ms in the middle of the first windows.
+                import monitor.diagnosis  # noqa: F401
         elif self.analyse is default_analyse:
             _warm_worker(self._warm_specs())  # the models load now, not on the first window
         self._threads.append(threading.Thread(target=self._ingest_loop, name="ingest", daemon=True))

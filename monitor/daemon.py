@@ -231,7 +231,8 @@ class Daemon:
         self.counters = {"messages": 0, "malformed": 0, "unknown_keys": 0, "windows_analysed": 0,
                          "windows_dropped": 0, "analysis_errors": 0, "publish_errors": 0, "alerts": 0,
                          "transport_failures": 0, "transport_disconnects": 0, "ingest_errors": 0,
-                         "recording_errors": 0, "sensor_faults": 0, "speed_fallbacks": 0, "limit_alerts": 0}
+                         "recording_errors": 0, "sensor_faults": 0, "speed_fallbacks": 0, "limit_alerts": 0,
+                         "worker_restarts": 0}
         # Operating states, limits, ISO zone and trends of each bearing (monitor.condition).
         self.conditions = ConditionMonitor(self.site, config.bearings, config.alerting)
         self._speed_warned: set[str] = set()
@@ -248,6 +249,7 @@ class Daemon:
         self._own_publisher = False
         self.recorder = None
         self._pool = None
+        self._pool_lock = threading.Lock()
         self._order_lock = threading.RLock()
         self._next_index: dict[str, int] = {}
         self._done: dict[str, dict[int, tuple]] = {}
@@ -274,17 +276,7 @@ class Daemon:
             for path in self.recorder.stats.salvaged:
                 log.warning("salvaged an interrupted recording: %s", path)
         if cfg.limits.analysis_processes:
-            import multiprocessing
-            from concurrent.futures import ProcessPoolExecutor
-
-            # spawn, not fork: forking a process that runs zenoh's threads can inherit a held lock. Each
-            # process warms up in its initializer, before it takes any window.
-            self._pool = ProcessPoolExecutor(cfg.limits.analysis_processes,
-                                             mp_context=multiprocessing.get_context("spawn"),
-                                             initializer=_warm_worker, initargs=(self._warm_specs(),))
-            # Start every worker now (fail fast, and keep start-up cost out of the first windows' latency).
-            for f in [self._pool.submit(os.getpid) for _ in range(cfg.limits.analysis_processes)]:
-                f.result(timeout=60)
+            self._pool = self._start_pool()
             if self.analyse is default_analyse:
                 # Results come back as monitor.diagnosis.Diagnosis: unpickling the first one imported that
                 # module (and built its pydantic models) here, ~40 ms in the middle of the first windows.
@@ -311,6 +303,40 @@ class Daemon:
                 raise InputError(f"live.port {cfg.live.port}: {exc.strerror or exc}") from None
             log.info("live page on %s", self.live_page.url)
         return self
+
+    def _start_pool(self):
+        """The analysis processes, started and warmed up (at start-up, and again after one died)."""
+        import multiprocessing
+        from concurrent.futures import ProcessPoolExecutor
+
+        n = self.config.limits.analysis_processes
+        # spawn, not fork: forking a process that runs zenoh's threads can inherit a held lock. Each
+        # process warms up in its initializer, before it takes any window.
+        pool = ProcessPoolExecutor(n, mp_context=multiprocessing.get_context("spawn"),
+                                   initializer=_warm_worker, initargs=(self._warm_specs(),))
+        # Start every worker now (fail fast, and keep start-up cost out of the first windows' latency).
+        for f in [pool.submit(os.getpid) for _ in range(n)]:
+            f.result(timeout=60)
+        return pool
+
+    def _analyse_in_pool(self, args: tuple):
+        """`_analyse_and_measure` in an analysis process. A process that dies (killed, out of memory, a
+        crash in native code) breaks the whole pool: its windows in flight are lost (raised, so counted
+        and released as failed), and the first thread to see the broken pool starts a new one, counted in
+        ``worker_restarts`` — without this every later window failed too and the gateway analysed nothing."""
+        from concurrent.futures.process import BrokenProcessPool
+
+        pool = self._pool
+        try:
+            return pool.submit(_analyse_and_measure, *args).result()
+        except BrokenProcessPool:
+            with self._pool_lock:
+                if self._pool is pool and not self._stop.is_set():
+                    self.counters["worker_restarts"] += 1
+                    log.error("an analysis process died: starting new ones (windows in flight are lost, counted)")
+                    pool.shutdown(wait=False, cancel_futures=True)
+                    self._pool = self._start_pool()
+            raise BearingMonitorError("the analysis process died while analysing this window") from None
 
     def _warm_specs(self) -> tuple:
         """One (fs, window samples, geometry, shaft Hz, units) per kind of channel with a known sample rate
@@ -680,7 +706,7 @@ class Daemon:
         prov = {"key": w.key, "window_start_ns": w.t0_ns, "window_end_ns": w.t_end_ns, "units": b.units}
         args = (self.analyse, w.samples, w.fs, b.bearing_geometry, shaft_hz, prov, b.units, b.iso20816)
         if self._pool is not None:
-            d, w.measures = self._pool.submit(_analyse_and_measure, *args).result()
+            d, w.measures = self._analyse_in_pool(args)
         else:
             d, w.measures = _analyse_and_measure(*args)
         if w.speed is not None:

@@ -202,6 +202,35 @@ def test_analysis_in_worker_processes(tmp_path):
     assert [m["state"] for k, m in events if k == "alert"] == ["alarm"]
 
 
+def test_an_analysis_process_that_dies_is_replaced(tmp_path):
+    """SIGKILL of the analysis process (the OOM killer, a crash in native code): the window it held is
+    lost and counted, a new process starts (``worker_restarts``), and the windows after it are analysed."""
+    import os
+    import signal
+
+    cfg = config(tmp_path, "daemon-worker-dies", limits={"analysis_processes": 1})
+    d = Daemon(cfg, analyse=rms_analyse).start()
+    try:
+        assert d.wait_ready()
+        with make_transport("virtual", channel="daemon-worker-dies") as tx:
+            for seq in range(6):  # 0.3 s: 2 windows
+                tx.send(SPALLED, block(seq, 5.0))
+            assert wait_for(lambda: d.counters["windows_analysed"] == 2, 20)
+            (pid,) = list(d._pool._processes)
+            os.kill(pid, signal.SIGKILL)
+            for seq in range(6, 10):  # 2 more windows: the first finds the process dead (lost, counted)
+                tx.send(SPALLED, block(seq, 5.0))
+            assert wait_for(lambda: d.counters["worker_restarts"] == 1 and d.counters["analysis_errors"] >= 1, 30)
+            done = d.counters["windows_analysed"]
+            for seq in range(100, 120):  # 1 s more (after a gap): 9 windows
+                tx.send(SPALLED, block(seq, 5.0))
+            assert wait_for(lambda: d.counters["windows_analysed"] >= done + 9, 30)
+        assert pid not in d._pool._processes
+        assert d.status()["counters"]["worker_restarts"] == 1
+    finally:
+        d.stop()
+
+
 def test_a_channel_that_goes_quiet_is_reported(tmp_path):
     cfg = config(tmp_path, "daemon-silent", limits={"silent_after_s": 0.3})
     d = Daemon(cfg, analyse=rms_analyse).start()

@@ -23,7 +23,7 @@ are diagnosed, published and recorded too).
 from __future__ import annotations
 
 import collections
-
+import importlib
 import json
 import logging
 import os
@@ -280,7 +280,7 @@ class Daemon:
             if self.analyse is default_analyse:
                 # Results come back as monitor.diagnosis.Diagnosis: unpickling the first one imported that
                 # module (and built its pydantic models) here, ~40 ms in the middle of the first windows.
-                import monitor.diagnosis  # noqa: F401
+                importlib.import_module("monitor.diagnosis")
         elif self.analyse is default_analyse:
             _warm_worker(self._warm_specs())  # the models load now, not on the first window
         self._threads.append(threading.Thread(target=self._ingest_loop, name="ingest", daemon=True))

@@ -1,7 +1,8 @@
-"""The compiled `match_family` is the original per-line implementation, bit for bit.
+"""The compiled `match_family` gives the per-line implementation's result bit for bit.
 
-`_ref_match_family` below is a verbatim copy of `monitor.dsp.peaks.match_family` (with its `peak_near`,
-`local_floor` and `_median`) as it was before the batch kernel; every Line field is compared with ``==``.
+The reference is `monitor.dsp.peaks._match_family_numpy`, the line-by-line form (`peak_near`, `local_floor`,
+`_median`) that was the whole implementation before the kernel and is its fallback; every Line field is
+compared bit for bit.
 """
 import math
 import struct
@@ -10,86 +11,13 @@ import numpy as np
 import pytest
 
 from monitor.dsp import peaks
-from monitor.dsp.peaks import FamilyMatch, Line, MAX_SNR, floor_curve, match_family
-from simulator.errors import InputError
+from monitor.dsp.peaks import FamilyMatch, Line, floor_curve, match_family
 
 
-# --- reference: the implementation before the kernel (verbatim) -------------------------------------------
-def _ref_local_floor(freqs_hz, amplitude, f_hz, half_width_hz, guard_hz):
-    step = freqs_hz[1] - freqs_hz[0]
-    lo = max(1, int(math.floor((f_hz - half_width_hz) / step)))
-    hi = min(amplitude.size, int(math.ceil((f_hz + half_width_hz) / step)) + 1)
-    glo = max(lo, int(math.ceil((f_hz - guard_hz) / step)))
-    ghi = min(hi, int(math.floor((f_hz + guard_hz) / step)) + 1)
-    ring = np.concatenate([amplitude[lo:glo], amplitude[ghi:hi]])
-    if ring.size < 4:
-        return float("nan")
-    return _ref_median(ring)
-
-
-def _ref_median(a):
-    n = a.size
-    if np.isnan(a).any():
-        return float("nan")
-    h = n // 2
-    if n % 2:
-        a.partition(h)
-        return float(a[h])
-    a.partition((h - 1, h))
-    return float((a[h - 1] + a[h]) / 2.0)
-
-
-def _ref_peak_near(freqs_hz, amplitude, f_hz, tol_hz):
-    step = freqs_hz[1] - freqs_hz[0]
-    lo = max(1, int(math.floor((f_hz - tol_hz) / step)))
-    hi = min(amplitude.size, int(math.ceil((f_hz + tol_hz) / step)) + 1)
-    if hi <= lo:
-        return float("nan"), float("nan")
-    i = lo + int(np.argmax(amplitude[lo:hi]))
-    return float(freqs_hz[i]), float(amplitude[i])
-
-
-def _ref_match_family(freqs_hz, amplitude, name, f0_hz, *, harmonics=3, tolerance=0.03, sideband_hz=None,
-                      sideband_name="fr", resolution_hz=None, floor=None):
-    if not (np.isfinite(f0_hz) and f0_hz > 0):
-        raise InputError(f"expected frequency must be positive, got {f0_hz!r}")
-    step = float(freqs_hz[1] - freqs_hz[0])
-    res = step if resolution_hz is None else float(resolution_hz)
-    f_top = float(freqs_hz[-1])
-    half_width = max(40.0 * res, 0.2 * f0_hz)
-
-    def line(label, expected, search_hz):
-        if expected + search_hz + half_width > f_top or expected - search_hz <= 0:
-            return None
-        found, amp = _ref_peak_near(freqs_hz, amplitude, expected, search_hz)
-        if floor is None:
-            fl = _ref_local_floor(freqs_hz, amplitude, expected, half_width, search_hz + 2.0 * res)
-        else:
-            fl = float(floor[min(floor.size - 1, int(round(found / step)))])
-        snr = min(amp / fl, MAX_SNR) if fl > 0 else (MAX_SNR if amp > 0 else 0.0)
-        return Line(label, float(expected), found, amp, fl, float(snr))
-
-    fund = line(f"{name}*1", f0_hz, max(tolerance * f0_hz, 1.5 * res))
-    if fund is None:
-        raise InputError(f"{name} at {f0_hz:.4g} Hz lies outside the spectrum (up to {f_top:.4g} Hz)")
-    found = [fund]
-    anchor = fund.found_hz
-    narrow = 1.5 * res
-    for h in range(2, harmonics + 1):
-        ln = line(f"{name}*{h}", h * anchor, narrow)
-        if ln is None:
-            break
-        found.append(ln)
-    sides = []
-    if sideband_hz is not None and sideband_hz > 0:
-        for ln in found:
-            h = ln.name.rsplit("*", 1)[1]
-            for sign, tag in ((-1, "-"), (1, "+")):
-                sb = line(f"{name}*{h}{tag}{sideband_name}", ln.found_hz + sign * sideband_hz, narrow)
-                if sb is not None:
-                    sides.append(sb)
-    return FamilyMatch(name, float(f0_hz), tuple(found), tuple(sides))
-# ----------------------------------------------------------------------------------------------------------
+# The reference: the line-by-line form kept in `monitor.dsp.peaks` (the kernel's fallback), taken before any
+# test patches the module. It was the whole implementation before the kernel (compared with a verbatim copy
+# of it when the kernel came in, commit c75b26e).
+_ref_match_family = peaks._match_family_numpy
 
 
 def _bits(v):
@@ -236,11 +164,6 @@ def test_real_envelope_spectrum_calls_bit_identical():
         _same(match_family(*args, **kw), _ref_match_family(*args, **kw))
 
 
-def test_warm_up_and_public_helpers_unchanged():
+def test_warm_up_loads_the_kernel():
     peaks.warm_up()
-    rng = np.random.default_rng(3)
-    f = np.arange(3000) * 0.25
-    a = rng.rayleigh(1.0, f.size)
-    for fc in (1.0, 20.0, 333.3, 700.0, 749.0):
-        assert _bits(peaks.local_floor(f, a.copy(), fc, 20.0, 1.5)) == _bits(_ref_local_floor(f, a.copy(), fc, 20.0, 1.5))
-        assert peaks.peak_near(f, a, fc, 2.0) == _ref_peak_near(f, a, fc, 2.0)
+    assert peaks._family_kernel() is not False

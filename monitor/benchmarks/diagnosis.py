@@ -1,15 +1,25 @@
-"""Benchmark: the full diagnosis of a 1 s window at 51.2 kHz against a plain scipy envelope path.
+"""Benchmark: the full diagnosis of a 1 s window at 51.2 kHz against two plain scipy envelope paths.
 
-Both run in the same process on the same window, interleaved, median of repeats:
+All three run in the same process on the same window, interleaved in one loop, median of the same repeats:
 
 * full: `monitor.diagnosis.diagnose_signal` — sensor checks, speed refinement, shaft-line removal,
   fast kurtogram (band selection), squared envelope spectrum, matching of all families, fusion;
 * plain: Butterworth band-pass (order 4, SOS) + ``sosfiltfilt`` + ``hilbert`` + ``rfft`` of the squared
-  envelope, on a band fixed in advance (what most tutorials and peers do, with no band selection at all).
+  envelope, on a band fixed in advance (what most tutorials and peers do, with no band selection at all);
+* plain with a kurtogram: the classic fast kurtogram (Antoni, MSSP 21 (2007) 108: quasi-analytic FIR
+  filter-bank tree, ``lfilter`` + decimation, 1/3-binary levels; `monitor.benchmarks.reference`, the
+  openconmo-style approach) at the depth of our diagnosis (``DiagnosisConfig().max_level``), then the same
+  plain demodulation of the band it picks.
 
-Figures: ``diagnosis_ms_51k2`` (DESIGN.md target ≤ 5 ms), ``plain_envelope_ms_51k2`` and their ratio
-``diagnosis_vs_plain_envelope`` (issue 2 target ≤ 2.0), medians of 30 interleaved runs; and the same
-as best-of-30 (``*_best``), which is steadier when other work shares the cores.
+Figures (medians of 30 interleaved runs):
+
+* ``diagnosis_ms_51k2`` — the full diagnosis (DESIGN.md target ≤ 5 ms);
+* ``plain_envelope_ms_51k2`` and ``diagnosis_vs_plain_envelope`` = diagnosis / plain (issue 2 target ≤ 2.0);
+* ``plain_kurtogram_envelope_ms_51k2`` — the plain path with the classic kurtogram, and
+  ``diagnosis_speedup_vs_plain_kurtogram`` = plain_kurtogram_envelope_ms / diagnosis_ms (DESIGN.md target
+  ≥ 4: "≥ 4× faster than the plain scipy path with a kurtogram");
+* the same as best-of-30 (``*_best``: ``diagnosis_ms_51k2_best``, ``diagnosis_vs_plain_envelope_best``),
+  which is steadier when other work shares the cores.
 """
 from __future__ import annotations
 
@@ -54,28 +64,38 @@ def plain_envelope(x: np.ndarray, fs: float, band=(4000.0, 8000.0)) -> np.ndarra
 
 
 def run(progress) -> dict[str, float]:
-    from monitor.diagnosis import diagnose_signal
+    from monitor.benchmarks.reference import plain_kurtogram_envelope
+    from monitor.diagnosis import DiagnosisConfig, diagnose_signal
     from simulator import lookup_bearing
 
     x = window()
     geometry = lookup_bearing("6205")
     d = diagnose_signal(x, FS, geometry, SHAFT_HZ)  # warm-up (imports, FFT plans, caches)
     plain_envelope(x, FS)
+    nlevel = DiagnosisConfig().max_level  # the reference kurtogram goes as deep as ours
+    plain_kurtogram_envelope(x, FS, nlevel)
     progress(f"verdict on the bench window: {d.fault} ({d.confidence:.2f}), band {d.band_hz}")
-    full, plain = [], []
+    full, plain, plain_kg = [], [], []
     for _ in range(30):
         t0 = time.perf_counter()
         diagnose_signal(x, FS, geometry, SHAFT_HZ)
         t1 = time.perf_counter()
         plain_envelope(x, FS)
         t2 = time.perf_counter()
+        plain_kurtogram_envelope(x, FS, nlevel)
+        t3 = time.perf_counter()
         full.append(t1 - t0)
         plain.append(t2 - t1)
+        plain_kg.append(t3 - t2)
     f_ms = 1e3 * float(np.median(full))
     p_ms = 1e3 * float(np.median(plain))
+    k_ms = 1e3 * float(np.median(plain_kg))
     # Best-of figures too: on a shared machine the minimum is the reproducible one (timeit's advice).
     f_best, p_best = 1e3 * min(full), 1e3 * min(plain)
     progress(f"full diagnosis {f_ms:.2f} ms, plain envelope {p_ms:.2f} ms (median of 30); "
              f"best {f_best:.2f} / {p_best:.2f} ms")
+    progress(f"plain path with the classic kurtogram (level {nlevel}) {k_ms:.2f} ms (median of 30): "
+             f"diagnosis {k_ms / f_ms:.1f}x faster (DESIGN target >= 4x)")
     return {"diagnosis_ms_51k2": f_ms, "plain_envelope_ms_51k2": p_ms, "diagnosis_vs_plain_envelope": f_ms / p_ms,
-            "diagnosis_ms_51k2_best": f_best, "diagnosis_vs_plain_envelope_best": f_best / p_best}
+            "diagnosis_ms_51k2_best": f_best, "diagnosis_vs_plain_envelope_best": f_best / p_best,
+            "plain_kurtogram_envelope_ms_51k2": k_ms, "diagnosis_speedup_vs_plain_kurtogram": k_ms / f_ms}

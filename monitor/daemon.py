@@ -249,6 +249,7 @@ class Daemon:
         self._own_publisher = False
         self.recorder = None
         self._pool = None
+        self._pools: list = []  # every pool started, for stop()
         self._pool_lock = threading.Lock()
         self._order_lock = threading.RLock()
         self._next_index: dict[str, int] = {}
@@ -277,6 +278,7 @@ class Daemon:
                 log.warning("salvaged an interrupted recording: %s", path)
         if cfg.limits.analysis_processes:
             self._pool = self._start_pool()
+            self._pools.append(self._pool)
             if self.analyse is default_analyse:
                 # Results come back as monitor.diagnosis.Diagnosis: unpickling the first one imported that
                 # module (and built its pydantic models) here, ~40 ms in the middle of the first windows.
@@ -335,7 +337,12 @@ class Daemon:
                     self.counters["worker_restarts"] += 1
                     log.error("an analysis process died: starting new ones (windows in flight are lost, counted)")
                     pool.shutdown(wait=False, cancel_futures=True)
-                    self._pool = self._start_pool()
+                    new = self._start_pool()
+                    # A stop() during the ~2 s start shut down only the pools it saw: this one must not outlive it.
+                    self._pools.append(new)
+                    if self._stop.is_set():
+                        new.shutdown(wait=False, cancel_futures=True)
+                    self._pool = new
             raise BearingMonitorError("the analysis process died while analysing this window") from None
 
     def _warm_specs(self) -> tuple:
@@ -381,8 +388,8 @@ class Daemon:
         self.state = "stopped"
         if self.live_page is not None:
             self.live_page.stop()
-        if self._pool is not None:
-            self._pool.shutdown(wait=False, cancel_futures=True)
+        for pool in list(self._pools):  # the first, and any started after an analysis process died
+            pool.shutdown(wait=False, cancel_futures=True)
         if self.recorder is not None:
             self.recorder.close()
         self._close_transports()

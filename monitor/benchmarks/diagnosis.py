@@ -1,6 +1,8 @@
 """Benchmark: the full diagnosis of a 1 s window at 51.2 kHz against two plain scipy envelope paths.
 
-All three run in the same process on the same window, interleaved in one loop, median of the same repeats:
+All three run in the same process on the same window; the first two interleaved in one loop, the third in
+a loop of its own after it (interleaved, its large arrays slowed what ran after it by evicting it from the
+caches):
 
 * full: `monitor.diagnosis.diagnose_signal` — sensor checks, speed refinement, shaft-line removal,
   fast kurtogram (band selection), squared envelope spectrum, matching of all families, fusion;
@@ -11,7 +13,7 @@ All three run in the same process on the same window, interleaved in one loop, m
   openconmo-style approach) at the depth of our diagnosis (``DiagnosisConfig().max_level``), then the same
   plain demodulation of the band it picks.
 
-Figures (medians of 30 interleaved runs):
+Figures (medians of 30 interleaved runs, the reference's of 10):
 
 * ``diagnosis_ms_51k2`` — the full diagnosis (DESIGN.md target ≤ 5 ms);
 * ``plain_envelope_ms_51k2`` and ``diagnosis_vs_plain_envelope`` = diagnosis / plain (issue 2 target ≤ 2.0);
@@ -75,18 +77,22 @@ def run(progress) -> dict[str, float]:
     nlevel = DiagnosisConfig().max_level  # the reference kurtogram goes as deep as ours
     plain_kurtogram_envelope(x, FS, nlevel)
     progress(f"verdict on the bench window: {d.fault} ({d.confidence:.2f}), band {d.band_hz}")
-    full, plain, plain_kg = [], [], []
+    full, plain = [], []
     for _ in range(30):
         t0 = time.perf_counter()
         diagnose_signal(x, FS, geometry, SHAFT_HZ)
         t1 = time.perf_counter()
         plain_envelope(x, FS)
         t2 = time.perf_counter()
-        plain_kurtogram_envelope(x, FS, nlevel)
-        t3 = time.perf_counter()
         full.append(t1 - t0)
         plain.append(t2 - t1)
-        plain_kg.append(t3 - t2)
+    # The kurtogram reference in a loop of its own: interleaved, its ~50 ms of large arrays evicted the
+    # others' data from the caches and slowed the diagnosis after it by ~0.7 ms (3.4 -> 4.1 ms).
+    plain_kg = []
+    for _ in range(10):
+        t0 = time.perf_counter()
+        plain_kurtogram_envelope(x, FS, nlevel)
+        plain_kg.append(time.perf_counter() - t0)
     f_ms = 1e3 * float(np.median(full))
     p_ms = 1e3 * float(np.median(plain))
     k_ms = 1e3 * float(np.median(plain_kg))
@@ -94,7 +100,7 @@ def run(progress) -> dict[str, float]:
     f_best, p_best = 1e3 * min(full), 1e3 * min(plain)
     progress(f"full diagnosis {f_ms:.2f} ms, plain envelope {p_ms:.2f} ms (median of 30); "
              f"best {f_best:.2f} / {p_best:.2f} ms")
-    progress(f"plain path with the classic kurtogram (level {nlevel}) {k_ms:.2f} ms (median of 30): "
+    progress(f"plain path with the classic kurtogram (level {nlevel}) {k_ms:.2f} ms (median of 10): "
              f"diagnosis {k_ms / f_ms:.1f}x faster (DESIGN target >= 4x)")
     return {"diagnosis_ms_51k2": f_ms, "plain_envelope_ms_51k2": p_ms, "diagnosis_vs_plain_envelope": f_ms / p_ms,
             "diagnosis_ms_51k2_best": f_best, "diagnosis_vs_plain_envelope_best": f_best / p_best,

@@ -248,9 +248,7 @@ class Daemon:
         self.publisher: Transport | None = None
         self._own_publisher = False
         self.recorder = None
-        self._pool = None
-        self._pools: list = []  # every pool started, for stop()
-        self._pool_lock = threading.Lock()
+        self._pool = None  # monitor.workers.WorkerPool when limits.analysis_processes > 0
         self._order_lock = threading.RLock()
         self._next_index: dict[str, int] = {}
         self._done: dict[str, dict[int, tuple]] = {}
@@ -276,9 +274,16 @@ class Daemon:
                 raise InputError(f"recording.directory {r.directory!r}: {exc.strerror or exc}") from None
             for path in self.recorder.stats.salvaged:
                 log.warning("salvaged an interrupted recording: %s", path)
+        # Two threads per analysis process: while one publishes a result, the process already works on the
+        # window the other thread handed it (one thread per process left it idle for every emit).
+        workers = max(cfg.limits.analysis_workers, 2 * cfg.limits.analysis_processes)
+        self._workers = workers
         if cfg.limits.analysis_processes:
-            self._pool = self._start_pool()
-            self._pools.append(self._pool)
+            from monitor.workers import WorkerPool
+
+            # Each process warms up before it takes a window (models, kernels, one window of each kind).
+            self._pool = WorkerPool(cfg.limits.analysis_processes, workers, initializer=_warm_worker,
+                                    initargs=(self._warm_specs(),), on_restart=self._worker_restarted)
             if self.analyse is default_analyse:
                 # Results come back as monitor.diagnosis.Diagnosis: unpickling the first one imported that
                 # module (and built its pydantic models) here, ~40 ms in the middle of the first windows.
@@ -286,12 +291,9 @@ class Daemon:
         elif self.analyse is default_analyse:
             _warm_worker(self._warm_specs())  # the models load now, not on the first window
         self._threads.append(threading.Thread(target=self._ingest_loop, name="ingest", daemon=True))
-        # Two threads per analysis process: while one publishes a result, the process already works on the
-        # window the other thread handed it (one thread per process left it idle for every emit).
-        workers = max(cfg.limits.analysis_workers, 2 * cfg.limits.analysis_processes)
-        self._workers = workers
-        for i in range(workers):
-            self._threads.append(threading.Thread(target=self._analysis_loop, name=f"analysis-{i}", daemon=True))
+        for i in range(workers):  # thread i calls the analysis processes through slot i of the pool
+            self._threads.append(threading.Thread(target=self._analysis_loop, args=(i,), name=f"analysis-{i}",
+                                                  daemon=True))
         for t in self._threads:
             t.start()
         if cfg.live.enabled:
@@ -306,44 +308,11 @@ class Daemon:
             log.info("live page on %s", self.live_page.url)
         return self
 
-    def _start_pool(self):
-        """The analysis processes, started and warmed up (at start-up, and again after one died)."""
-        import multiprocessing
-        from concurrent.futures import ProcessPoolExecutor
-
-        n = self.config.limits.analysis_processes
-        # spawn, not fork: forking a process that runs zenoh's threads can inherit a held lock. Each
-        # process warms up in its initializer, before it takes any window.
-        pool = ProcessPoolExecutor(n, mp_context=multiprocessing.get_context("spawn"),
-                                   initializer=_warm_worker, initargs=(self._warm_specs(),))
-        # Start every worker now (fail fast, and keep start-up cost out of the first windows' latency).
-        for f in [pool.submit(os.getpid) for _ in range(n)]:
-            f.result(timeout=60)
-        return pool
-
-    def _analyse_in_pool(self, args: tuple):
-        """`_analyse_and_measure` in an analysis process. A process that dies (killed, out of memory, a
-        crash in native code) breaks the whole pool: its windows in flight are lost (raised, so counted
-        and released as failed), and the first thread to see the broken pool starts a new one, counted in
-        ``worker_restarts`` — without this every later window failed too and the gateway analysed nothing."""
-        from concurrent.futures.process import BrokenProcessPool
-
-        pool = self._pool
-        try:
-            return pool.submit(_analyse_and_measure, *args).result()
-        except BrokenProcessPool:
-            with self._pool_lock:
-                if self._pool is pool and not self._stop.is_set():
-                    self.counters["worker_restarts"] += 1
-                    log.error("an analysis process died: starting new ones (windows in flight are lost, counted)")
-                    pool.shutdown(wait=False, cancel_futures=True)
-                    new = self._start_pool()
-                    # A stop() during the ~2 s start shut down only the pools it saw: this one must not outlive it.
-                    self._pools.append(new)
-                    if self._stop.is_set():
-                        new.shutdown(wait=False, cancel_futures=True)
-                    self._pool = new
-            raise BearingMonitorError("the analysis process died while analysing this window") from None
+    def _worker_restarted(self, exitcode) -> None:
+        """`monitor.workers.WorkerPool` replaced an analysis process that died (its windows in flight are
+        lost: raised, so counted in ``analysis_errors`` and released as failed)."""
+        self.counters["worker_restarts"] += 1
+        log.error("an analysis process died (exit code %s): started a new one", exitcode)
 
     def _warm_specs(self) -> tuple:
         """One (fs, window samples, geometry, shaft Hz, units) per kind of channel with a known sample rate
@@ -388,8 +357,8 @@ class Daemon:
         self.state = "stopped"
         if self.live_page is not None:
             self.live_page.stop()
-        for pool in list(self._pools):  # the first, and any started after an analysis process died
-            pool.shutdown(wait=False, cancel_futures=True)
+        if self._pool is not None:
+            self._pool.close()
         if self.recorder is not None:
             self.recorder.close()
         self._close_transports()
@@ -689,13 +658,13 @@ class Daemon:
             self._speed_warned.add(key)
             log.warning("%s: using the configured speed: %s", key, why)
 
-    def _analysis_loop(self) -> None:
+    def _analysis_loop(self, slot: int) -> None:
         while True:
             item = self._queue.get()
             try:
                 if item is _STOP or self._stop.is_set():
                     return
-                self._analyse_window(item)
+                self._analyse_window(item, slot)
             except Exception as exc:  # one bad window never kills the worker
                 self._release(item.order_key, item.index, None, None)
                 self.counters["analysis_errors"] += 1
@@ -705,7 +674,7 @@ class Daemon:
             finally:
                 self._queue.task_done()
 
-    def _analyse_window(self, w: Window) -> None:
+    def _analyse_window(self, w: Window, slot: int = 0) -> None:
         b = w.bearing
         shaft_hz = self.shaft_hz(w)
         if shaft_hz is None:
@@ -713,7 +682,7 @@ class Daemon:
         prov = {"key": w.key, "window_start_ns": w.t0_ns, "window_end_ns": w.t_end_ns, "units": b.units}
         args = (self.analyse, w.samples, w.fs, b.bearing_geometry, shaft_hz, prov, b.units, b.iso20816)
         if self._pool is not None:
-            d, w.measures = self._analyse_in_pool(args)
+            d, w.measures = self._pool.run(slot, _analyse_and_measure, *args)
         else:
             d, w.measures = _analyse_and_measure(*args)
         if w.speed is not None:

@@ -24,3 +24,30 @@ def rms_analyse(samples, fs, geometry, shaft_hz, *, provenance=None):
         return RmsDiagnosis(fault="outer_race", confidence=min(0.999, 0.9 + rms / 100), severity="high",
                             severity_index=rms, shaft_hz=shaft_hz, reason=f"rms {rms:.3f}")
     return RmsDiagnosis(fault="healthy", confidence=0.95, severity="none", shaft_hz=shaft_hz, reason=f"rms {rms:.3f}")
+
+
+# For tests/monitor/test_workers.py (monitor.workers.WorkerPool): plain functions a worker can import.
+def pid_and_sum(values):
+    """(the worker's pid, sum of values): which process answered, and that it computed."""
+    import os
+
+    return os.getpid(), float(np.sum(values))
+
+
+def fail(message):
+    raise ValueError(message)
+
+
+def unpicklable_result():
+    return lambda: None
+
+
+def warm_up_that_fails():
+    raise RuntimeError("no models here")
+
+
+def slow(seconds):
+    import time
+
+    time.sleep(seconds)
+    return seconds

@@ -216,7 +216,7 @@ def test_an_analysis_process_that_dies_is_replaced(tmp_path):
             for seq in range(6):  # 0.3 s: 2 windows
                 tx.send(SPALLED, block(seq, 5.0))
             assert wait_for(lambda: d.counters["windows_analysed"] == 2, 20)
-            (pid,) = list(d._pool._processes)
+            (pid,) = d._pool.pids()
             os.kill(pid, signal.SIGKILL)
             for seq in range(6, 10):  # 2 more windows: the first finds the process dead (lost, counted)
                 tx.send(SPALLED, block(seq, 5.0))
@@ -225,7 +225,7 @@ def test_an_analysis_process_that_dies_is_replaced(tmp_path):
             for seq in range(100, 120):  # 1 s more (after a gap): 9 windows
                 tx.send(SPALLED, block(seq, 5.0))
             assert wait_for(lambda: d.counters["windows_analysed"] >= done + 9, 30)
-        assert pid not in d._pool._processes
+        assert pid not in d._pool.pids()
         assert d.status()["counters"]["worker_restarts"] == 1
     finally:
         d.stop()

@@ -1,0 +1,92 @@
+"""`monitor.workers.WorkerPool`, the daemon's analysis processes, with real spawned processes: calls and
+their errors come back to the caller, a process that dies is replaced (the call it held is lost, the next
+ones are answered), a process that cannot warm up fails the start, close() ends them all."""
+from __future__ import annotations
+
+import os
+import signal
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from monitor.workers import WorkerLost, WorkerPool
+from simulator.errors import BearingMonitorError
+from worker_analyses import fail, pid_and_sum, slow, unpicklable_result, warm_up_that_fails
+
+
+def test_calls_errors_and_slots():
+    pool = WorkerPool(2, 4)
+    try:
+        pids = pool.pids()
+        assert len(set(pids)) == 2 and os.getpid() not in pids
+        # slot i goes to process i mod 2, and each answers with its own computation
+        for slot in range(4):
+            pid, total = pool.run(slot, pid_and_sum, np.arange(10.0) + slot)
+            assert pid == pids[slot % 2] and total == 45.0 + 10 * slot
+        with pytest.raises(ValueError, match="bad window"):  # the worker's exception, raised here
+            pool.run(1, fail, "bad window")
+        with pytest.raises(RuntimeError, match="could not be sent back"):
+            pool.run(2, unpicklable_result)
+        assert pool.run(1, pid_and_sum, [1.0, 2.0])[1] == 3.0  # the process survives both
+        # slots are used from threads at once (the daemon's analysis threads)
+        out = {}
+        threads = [threading.Thread(target=lambda s=s: out.__setitem__(s, pool.run(s, pid_and_sum, [s] * 1000)))
+                   for s in range(4)]
+        for t in threads:
+            t.start()
+        for t in threads:
+            t.join(10)
+        assert {s: v[1] for s, v in out.items()} == {s: 1000.0 * s for s in range(4)}
+    finally:
+        pool.close()
+
+
+def test_a_dead_process_is_replaced_once_and_the_other_goes_on():
+    """Both slots of a process hold a call when it is killed: both calls are lost (WorkerLost), one new
+    process replaces it, later calls on either slot go to it; the other process is untouched."""
+    restarts = []
+    pool = WorkerPool(2, 4, on_restart=restarts.append)
+    try:
+        first, second = pool.pids()
+        lost = []
+
+        def call(slot):
+            try:
+                pool.run(slot, slow, 5.0)
+            except WorkerLost:
+                lost.append(slot)
+
+        threads = [threading.Thread(target=call, args=(s,)) for s in (0, 2)]  # slots 0 and 2: process 0
+        for t in threads:
+            t.start()
+        time.sleep(0.5)
+        os.kill(first, signal.SIGKILL)
+        for t in threads:
+            t.join(30)
+        assert sorted(lost) == [0, 2] and restarts == [-signal.SIGKILL]
+        new = pool.pids()[0]
+        assert new not in (first, second) and pool.pids()[1] == second
+        assert pool.run(0, pid_and_sum, [2.0]) == (new, 2.0)
+        assert pool.run(2, pid_and_sum, [3.0]) == (new, 3.0)
+        assert pool.run(1, pid_and_sum, [4.0]) == (second, 4.0)
+    finally:
+        pool.close()
+
+
+def test_a_process_that_cannot_warm_up_fails_the_start():
+    with pytest.raises(BearingMonitorError, match="did not start"):
+        WorkerPool(1, 2, initializer=warm_up_that_fails, start_timeout_s=30)
+
+
+def test_close_ends_every_process_quickly():
+    pool = WorkerPool(2, 2)
+    pids = pool.pids()
+    t = time.monotonic()
+    pool.close()
+    assert time.monotonic() - t < 1.0
+    for pid in pids:
+        with pytest.raises(ProcessLookupError):  # reaped, not a zombie
+            os.kill(pid, 0)
+    pool.close()  # idempotent

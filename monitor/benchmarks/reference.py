@@ -37,24 +37,12 @@ SOS, ``sosfiltfilt``, ``hilbert``, squared envelope, ``rfft``).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 from functools import lru_cache
 
 import numpy as np
 from scipy import fft, signal
 
-
-@dataclass(frozen=True)
-class ReferenceKurtogram:
-    """Spectral kurtosis over the 1/3-binary tree; ``sk[i][j]`` is band j of level ``levels[i]``."""
-
-    levels: tuple[float, ...]
-    sk: tuple[np.ndarray, ...]
-    bandwidths_hz: tuple[float, ...]
-    level: float
-    band_index: int
-    band_hz: tuple[float, float]
-    max_sk: float
+from monitor.dsp.kurtogram import Kurtogram
 
 
 @lru_cache(maxsize=None)
@@ -85,11 +73,12 @@ def _kurtosis(c: np.ndarray, skip: int) -> np.ndarray:
     return np.where(e2 > np.finfo(float).eps, k, 0.0)
 
 
-def classic_fast_kurtogram(x: np.ndarray, fs: float, nlevel: int = 6) -> ReferenceKurtogram:
+def classic_fast_kurtogram(x: np.ndarray, fs: float, nlevel: int = 6) -> Kurtogram:
     """Antoni's fast kurtogram of ``x`` (1-D, real) down to level ``nlevel`` by the FIR filter-bank tree.
 
     Levels 0, 1, 1.6, 2, 2.6, ..., nlevel − 1 + 0.6, nlevel, as in the paper; level k has 2^k bands of
-    width fs/2^(k+1), level k + 0.6 has 3·2^(k−1) bands of width fs/(3·2^k).
+    width fs/2^(k+1), level k + 0.6 has 3·2^(k−1) bands of width fs/(3·2^k). The result is our
+    `monitor.dsp.kurtogram.Kurtogram`, so that the two compare field by field.
     """
     x = np.asarray(x, dtype=float)
     if x.ndim != 1:
@@ -116,7 +105,7 @@ def classic_fast_kurtogram(x: np.ndarray, fs: float, nlevel: int = 6) -> Referen
     widths = tuple(0.5 * fs / s.size for s in sk)
     i = int(np.argmax([s.max() for s in sk]))
     j = int(np.argmax(sk[i]))
-    return ReferenceKurtogram(levels, sk, widths, levels[i], j, (j * widths[i], (j + 1) * widths[i]),
+    return Kurtogram(levels, sk, widths, levels[i], j, (j * widths[i], (j + 1) * widths[i]),
                               float(sk[i][j]))
 
 

@@ -212,6 +212,9 @@ class LimitsSection(_Model):
     analysis_workers: int = Field(1, ge=1, le=64, description="analysis threads (each runs one window at a time)")
     analysis_processes: int = Field(0, ge=0, le=64, description="run the analysis in this many worker processes "
                                     "(0: in the analysis threads; >0 takes the analysis off the ingest's GIL)")
+    analysis_timeout_s: float = Field(30.0, gt=0, le=3600, description="an analysis process that takes longer "
+                                      "than this over one window is killed and replaced (the window is lost, "
+                                      "counted): a hung worker must not take its share of the analysis with it")
     max_block_samples: int = Field(1 << 20, ge=1, le=1 << 22, description="larger blocks are rejected (counted) "
                                    "before they are decoded: 2**20 samples is 20 s at 51.2 kHz")
     max_channels: int = Field(256, ge=1, le=4096, description="raw channels one gateway may configure "

@@ -283,7 +283,8 @@ class Daemon:
 
             # Each process warms up before it takes a window (models, kernels, one window of each kind).
             self._pool = WorkerPool(cfg.limits.analysis_processes, workers, initializer=_warm_worker,
-                                    initargs=(self._warm_specs(),), on_restart=self._worker_restarted)
+                                    initargs=(self._warm_specs(),), on_restart=self._worker_restarted,
+                                    call_timeout_s=cfg.limits.analysis_timeout_s)
             if self.analyse is default_analyse:
                 # Results come back as monitor.diagnosis.Diagnosis: unpickling the first one imported that
                 # module (and built its pydantic models) here, ~40 ms in the middle of the first windows.
@@ -309,10 +310,11 @@ class Daemon:
         return self
 
     def _worker_restarted(self, exitcode) -> None:
-        """`monitor.workers.WorkerPool` replaced an analysis process that died (its windows in flight are
-        lost: raised, so counted in ``analysis_errors`` and released as failed)."""
+        """`monitor.workers.WorkerPool` replaced an analysis process that died or hung past
+        ``limits.analysis_timeout_s`` (its windows in flight are lost: raised, so counted in
+        ``analysis_errors`` and released as failed)."""
         self.counters["worker_restarts"] += 1
-        log.error("an analysis process died (exit code %s): started a new one", exitcode)
+        log.error("an analysis process died or hung (exit code %s): started a new one", exitcode)
 
     def _warm_specs(self) -> tuple:
         """One (fs, window samples, geometry, shaft Hz, units) per kind of channel with a known sample rate

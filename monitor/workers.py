@@ -11,9 +11,10 @@ whose GIL the ingest needs. Sampled with ``py-spy --gil`` during a replay, that 
 the daemon process's GIL time. Here a call is one pickle and one ``send`` in the calling thread, and one
 ``recv``. And a process that dies costs only its own slots: the executor broke as a whole.
 
-A process that dies (killed, out of memory, a crash in native code) makes `run` raise `WorkerLost` for
-the calls it held; the first slot to notice starts a new process for that slot group (warmed up like the
-first), calls ``on_restart`` once, and later calls go to the new process.
+A process that dies (killed, out of memory, a crash in native code), or hangs over a call longer than
+``call_timeout_s`` (then it is killed), makes `run` raise `WorkerLost` for the calls it held; the first
+slot to notice starts a new process for that slot group (warmed up like the first), calls ``on_restart``
+once, and later calls go to the new process.
 """
 from __future__ import annotations
 
@@ -111,15 +112,19 @@ class WorkerPool:
     initializer, initargs : run in each process before it takes a call (the daemon's warm-up).
     on_restart : called (with the dead process's exit code) once each time a dead process is replaced.
     start_timeout_s : how long a process may take to start and warm up.
+    call_timeout_s : a call that takes longer is lost: its process is killed and replaced (a hung analysis
+        would otherwise hold its process, and every slot of it, for good). None: no limit.
     """
 
     def __init__(self, processes: int, slots: int, *, initializer: Callable | None = None, initargs: tuple = (),
-                 on_restart: Callable[[Any], None] | None = None, start_timeout_s: float = 60.0) -> None:
+                 on_restart: Callable[[Any], None] | None = None, start_timeout_s: float = 60.0,
+                 call_timeout_s: float | None = None) -> None:
         if not 1 <= processes <= slots:
             raise ValueError(f"need 1 <= processes <= slots, got {processes} and {slots}")
         self._ctx = multiprocessing.get_context("spawn")
         self._args = (initializer, initargs, start_timeout_s)
         self._on_restart = on_restart
+        self._call_timeout_s = call_timeout_s
         self._slot_of = [(i % processes, i // processes) for i in range(slots)]  # slot → (process, its pipe)
         self._n_slots = [sum(1 for p, _ in self._slot_of if p == k) for k in range(processes)]
         self._locks = [threading.Lock() for _ in range(processes)]
@@ -155,6 +160,10 @@ class WorkerPool:
         try:
             conn = proc.conns[j]
             conn.send((fn, args))
+            if self._call_timeout_s is not None and not conn.poll(self._call_timeout_s):
+                self._replace(k, proc)
+                raise WorkerLost(f"the analysis process took more than {self._call_timeout_s:g} s over this "
+                                 f"window: killed and replaced")
             tag, value = conn.recv()
         except (EOFError, OSError):
             self._replace(k, proc)

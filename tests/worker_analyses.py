@@ -51,3 +51,9 @@ def slow(seconds):
 
     time.sleep(seconds)
     return seconds
+
+
+def hang():
+    import time
+
+    time.sleep(3600)

@@ -13,7 +13,7 @@ import pytest
 
 from monitor.workers import WorkerLost, WorkerPool
 from simulator.errors import BearingMonitorError
-from worker_analyses import fail, pid_and_sum, slow, unpicklable_result, warm_up_that_fails
+from worker_analyses import fail, hang, pid_and_sum, slow, unpicklable_result, warm_up_that_fails
 
 
 def test_calls_errors_and_slots():
@@ -71,6 +71,23 @@ def test_a_dead_process_is_replaced_once_and_the_other_goes_on():
         assert pool.run(0, pid_and_sum, [2.0]) == (new, 2.0)
         assert pool.run(2, pid_and_sum, [3.0]) == (new, 3.0)
         assert pool.run(1, pid_and_sum, [4.0]) == (second, 4.0)
+    finally:
+        pool.close()
+
+
+def test_a_hung_call_is_cut_off_and_its_process_replaced():
+    """An analysis that never returns (a hang in native code): after ``call_timeout_s`` the call is lost,
+    the process killed and replaced; without it the slot, and every slot of that process, hung for good."""
+    restarts = []
+    pool = WorkerPool(1, 2, on_restart=restarts.append, call_timeout_s=1.0)
+    try:
+        (old,) = pool.pids()
+        t = time.monotonic()
+        with pytest.raises(WorkerLost, match="more than 1 s"):
+            pool.run(0, hang)
+        assert 1.0 <= time.monotonic() - t < 10.0
+        assert restarts == [-signal.SIGTERM] and pool.pids() != [old]
+        assert pool.run(1, pid_and_sum, [5.0]) == (pool.pids()[0], 5.0)  # the other slot works again
     finally:
         pool.close()
 

@@ -181,7 +181,6 @@ def decode_samples(payload: bytes | bytearray | memoryview, header: Header) -> n
     return samples
 
 
-
 def auto_scale(samples: np.ndarray) -> float:
     """The int16 scale that maps the largest |sample| to full scale (1.0 for an all-zero block)."""
     peak = float(np.max(np.abs(samples))) if samples.size else 0.0

@@ -188,23 +188,17 @@ def match_family(
                                    sideband_hz=sideband_hz, sideband_name=sideband_name,
                                    resolution_hz=resolution_hz, floor=floor)
     out = np.empty((max(int(harmonics), 1) * 3, 6))
-    code = kernel(*args, out)
-    if code == -1:
+    status, nh, n = kernel(*args, out)
+    if status == -1:
         f_top = float(freqs_hz[-1])
         raise InputError(f"{name} at {f0_hz:.4g} Hz lies outside the spectrum (up to {f_top:.4g} Hz)")
-    if code < 0:  # an input the kernel does not decide (NaN positions, an empty search region): as before
+    if status < 0:  # an input the kernel does not decide (NaN positions, an empty search region): as before
         return _match_family_numpy(freqs_hz, amplitude, name, f0_hz, harmonics=harmonics, tolerance=tolerance,
                                    sideband_hz=sideband_hz, sideband_name=sideband_name,
                                    resolution_hz=resolution_hz, floor=floor)
-    nh, n = divmod(code, _ROWS)
     names = _line_names(name, sideband_name, int(harmonics))
-    lines = [_line(names[int(r[5])], r[0], r[1], r[2], r[3], r[4]) for r in out[:n].tolist()]
-    fm = _new(FamilyMatch)
-    fm.__dict__.update(name=name, expected_hz=float(f0_hz), harmonics=tuple(lines[:nh]), sidebands=tuple(lines[nh:]))
-    return fm
-
-
-_ROWS = 1 << 40  # the kernel returns (number of harmonics) * _ROWS + (number of lines)
+    lines = [Line(names[int(r[5])], r[0], r[1], r[2], r[3], r[4]) for r in out[:n].tolist()]
+    return FamilyMatch(name, float(f0_hz), tuple(lines[:nh]), tuple(lines[nh:]))
 
 
 @functools.lru_cache(maxsize=256)
@@ -212,18 +206,6 @@ def _line_names(name: str, sideband_name: str, harmonics: int) -> tuple[str, ...
     """Line names by the kernel's code 3·(h − 1) + (0 harmonic h, 1 its lower, 2 its upper sideband)."""
     return tuple(f"{name}*{h}{tag}" for h in range(1, max(harmonics, 1) + 1)
                  for tag in ("", f"-{sideband_name}", f"+{sideband_name}"))
-
-
-_new = object.__new__
-
-
-def _line(name: str, expected_hz: float, found_hz: float, amplitude: float, floor: float, snr: float) -> Line:
-    """``Line(name, ...)``: the same object (same fields, same ``__dict__``), without the frozen dataclass's
-    ``__init__`` (one ``object.__setattr__`` per field, ~0.8 µs a line against ~0.3). `FamilyMatch` likewise."""
-    ln = _new(Line)
-    ln.__dict__.update(name=name, expected_hz=expected_hz, found_hz=found_hz, amplitude=amplitude, floor=floor,
-                       snr=snr)
-    return ln
 
 
 _FAMILY_KERNEL = None
@@ -405,14 +387,14 @@ def _compile_family_kernel():
     def kernel(freqs, amp, floor, use_floor, f0, harmonics, search0, narrow, sb, res, half_width, f_top, step,
                out):
         """Rows of out: (expected, found, amplitude, floor, snr, name code (`_line_names`)) — the harmonics,
-        then the -/+ sidebands of each; returns harmonics·_ROWS + rows, -1 if the fundamental is outside the
-        spectrum, -2 undecided."""
+        then the -/+ sidebands of each. Returns (status, harmonics, rows): status 1 done, -1 the fundamental
+        is outside the spectrum, -2 undecided (the numpy form decides)."""
         buf = np.empty(amp.size)
         r = _nb_line(freqs, amp, floor, use_floor, buf, f0, search0, res, half_width, f_top, step, 0, out)
         if r == 0:
-            return -1
+            return -1, 0, 0
         if r < 0:
-            return r
+            return r, 0, 0
         out[0, 5] = 0.0
         nh = 1
         anchor = out[0, 1]
@@ -420,7 +402,7 @@ def _compile_family_kernel():
             r = _nb_line(freqs, amp, floor, use_floor, buf, h * anchor, narrow, res, half_width, f_top, step,
                          nh, out)
             if r < 0:
-                return r
+                return r, 0, 0
             if r == 0:
                 break
             out[nh, 5] = 3.0 * (h - 1)
@@ -434,11 +416,11 @@ def _compile_family_kernel():
                     r = _nb_line(freqs, amp, floor, use_floor, buf, fk + sign * sb, narrow, res, half_width,
                                  f_top, step, row, out)
                     if r < 0:
-                        return r
+                        return r, 0, 0
                     if r == 1:
                         out[row, 5] = out[k, 5] + side
                         row += 1
-        return nh * _ROWS + row
+        return 1, nh, row
 
     return kernel
 
@@ -492,8 +474,6 @@ def _match_family_numpy(
                 if sb is not None:
                     sides.append(sb)
     return FamilyMatch(name, float(f0_hz), tuple(found), tuple(sides))
-
-
 
 
 def refine_frequency(

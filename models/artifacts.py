@@ -445,7 +445,9 @@ class FastPredictor:
                 raise _Unsupported("not a calibrated FaultClassifier")
             self.members.append((m, np.asarray(m.columns_), [_FastCalibrated(cc) for cc in calibrated]))
         self.n_features = int(model.n_features_in_)
-        self.columns = np.unique(np.concatenate([cols for _, cols, _ in self.members]))
+        from models.classifiers import columns_read
+
+        self.columns = columns_read(model)
 
     def _check(self, X) -> np.ndarray:
         X = np.asarray(X, dtype=np.float64)

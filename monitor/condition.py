@@ -160,8 +160,9 @@ def measure(samples: np.ndarray, fs: float, units: str, shaft_hz: float, iso: Is
         out["velocity_rms_mm_s"] = math.nan
         return out
     scale = G_M_S2 if units == "g" else 1.0
-    # The transform is linear: a spectrum in g scales to m/s² like the samples (equal to rounding).
-    v = velocity_rms(x * scale, fs, band_hz=(lo, hi), spectrum=spectrum if spectrum is None or scale == 1.0 else spectrum * scale)
+    if spectrum is not None and scale != 1.0:
+        spectrum = spectrum * scale  # the transform is linear: it scales to m/s² as the samples do (to rounding)
+    v = velocity_rms(x * scale, fs, band_hz=(lo, hi), spectrum=spectrum)
     out["velocity_rms_mm_s"] = v
     if iso is not None:
         z = iso20816_zone(v, iso.group, iso.support)

@@ -2,9 +2,10 @@
 
 One window of one channel → the fused `Diagnosis` of DESIGN.md: envelope matching, the response-surface
 residuals and the classifiers (`monitor.fusion`). The daemon's workers call `analyse_and_measure`: the
-same diagnosis and the window's condition values (`monitor.condition.measure`) from one FFT of it. The shipped model artifacts are loaded once per process
-(the daemon's worker processes each load them on their first window, or at warm-up) and never per window:
-loading the classifier artifact costs ~0.2 s, analysing a window a few ms.
+same diagnosis and the window's condition values (`monitor.condition.measure`) from one FFT of it. The
+shipped model artifacts are loaded once per process (the daemon's worker processes each load them on
+their first window, or at warm-up) and never per window: loading the classifier artifact costs ~0.2 s,
+analysing a window a few ms.
 """
 from __future__ import annotations
 
@@ -28,10 +29,13 @@ def warm_up() -> None:
 
 
 def analyse_window(samples: np.ndarray, fs: float, geometry, shaft_hz: float, *, units: str = "m/s^2",
-                   parts: Sequence[str] = PARTS, provenance: dict[str, Any] | None = None):
-    """The fused diagnosis of one window (see the module docstring); ``parts`` for ablations."""
+                   parts: Sequence[str] = PARTS, provenance: dict[str, Any] | None = None,
+                   spectrum: np.ndarray | None = None):
+    """The fused diagnosis of one window (see the module docstring); ``parts`` for ablations; ``spectrum``
+    its rfft of x − mean(x) if the caller has it."""
     return fused_diagnosis(samples, fs, geometry, shaft_hz, parts=parts,
-                           rsm=shipped_rsm(units) if "rsm" in parts else None, provenance=provenance)
+                           rsm=shipped_rsm(units) if "rsm" in parts else None, provenance=provenance,
+                           spectrum=spectrum)
 
 
 def analyse_and_measure(samples: np.ndarray, fs: float, geometry, shaft_hz: float, *, units: str = "m/s^2",
@@ -45,5 +49,5 @@ def analyse_and_measure(samples: np.ndarray, fs: float, geometry, shaft_hz: floa
     spectrum = None
     if x.ndim == 1 and x.size and np.isfinite(x).all():  # else each call reports the bad window itself
         spectrum = sfft.rfft(x - x.mean())
-    d = fused_diagnosis(x, fs, geometry, shaft_hz, rsm=shipped_rsm(units), provenance=provenance, spectrum=spectrum)
+    d = analyse_window(x, fs, geometry, shaft_hz, units=units, provenance=provenance, spectrum=spectrum)
     return d, measure(x, fs, units, shaft_hz, iso, spectrum=spectrum)

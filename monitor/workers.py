@@ -122,12 +122,15 @@ class WorkerPool:
         if not 1 <= processes <= slots:
             raise ValueError(f"need 1 <= processes <= slots, got {processes} and {slots}")
         self._ctx = multiprocessing.get_context("spawn")
-        self._args = (initializer, initargs, start_timeout_s)
+        self._initializer, self._initargs, self._start_timeout_s = initializer, initargs, start_timeout_s
         self._on_restart = on_restart
         self._call_timeout_s = call_timeout_s
         self._slot_of = [(i % processes, i // processes) for i in range(slots)]  # slot → (process, its pipe)
         self._n_slots = [sum(1 for p, _ in self._slot_of if p == k) for k in range(processes)]
         self._locks = [threading.Lock() for _ in range(processes)]
+        # A replacement that fails to start (its warm-up raises, say) is retried with back-off, not on
+        # every window: (time of the next attempt, current back-off in s) per process.
+        self._retry = [(0.0, 0.0)] * processes
         self._closed = False
         self._procs: list[_Process] = []
         try:  # all start at once, then warm up side by side
@@ -140,13 +143,7 @@ class WorkerPool:
             raise
 
     def _spawn(self, k: int) -> _Process:
-        initializer, initargs, _ = self._args
-        return _Process(self._ctx, self._n_slots[k], initializer, initargs)
-
-    def _start(self, k: int) -> _Process:
-        p = self._spawn(k)
-        p.wait_ready(time.monotonic() + self._args[2])
-        return p
+        return _Process(self._ctx, self._n_slots[k], self._initializer, self._initargs)
 
     def pids(self) -> list[int]:
         """The worker processes' ids (status, tests)."""
@@ -154,9 +151,13 @@ class WorkerPool:
 
     def run(self, slot: int, fn: Callable, *args: Any) -> Any:
         """``fn(*args)`` in the slot's process; its result, or its exception raised here. `WorkerLost` if
-        the process died meanwhile (it is replaced before this returns)."""
+        the process died during the call (it is replaced before this returns); a process found dead before
+        the call is replaced first, and the call goes to its successor."""
         k, j = self._slot_of[slot]
         proc = self._procs[k]
+        if not proc.process.is_alive():  # died while idle (or its replacement failed): no window lost to it
+            self._replace(k, proc)
+            proc = self._procs[k]
         try:
             conn = proc.conns[j]
             conn.send((fn, args))
@@ -173,13 +174,27 @@ class WorkerPool:
         return value
 
     def _replace(self, k: int, dead: _Process) -> None:
+        """Start a process in place of ``dead`` (once, whichever of its slots asks first); if the new one
+        cannot start, raise, and let the next attempt wait 1, 2, 4 … 60 s."""
         with self._locks[k]:
             if self._procs[k] is not dead or self._closed:  # another slot of it did it already, or stopping
                 return
             dead.end(1.0)
-            self._procs[k] = self._start(k)
+            at, backoff = self._retry[k]
+            if time.monotonic() < at:
+                raise WorkerLost(f"no analysis process: restarting it failed, next attempt in "
+                                 f"{at - time.monotonic():.0f} s")
+            new = self._spawn(k)
+            try:
+                new.wait_ready(time.monotonic() + self._start_timeout_s)
+            except BearingMonitorError:
+                backoff = min(60.0, max(1.0, 2 * backoff))
+                self._retry[k] = (time.monotonic() + backoff, backoff)
+                raise
+            self._retry[k] = (0.0, 0.0)
+            self._procs[k] = new
             if self._closed:  # close() ran during the start: this one must not outlive it
-                self._procs[k].end(1.0)
+                new.end(1.0)
         if self._on_restart is not None:
             self._on_restart(dead.process.exitcode)
 

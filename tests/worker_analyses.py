@@ -57,3 +57,11 @@ def hang():
     import time
 
     time.sleep(3600)
+
+
+def warm_up_unless(marker):
+    """Warm-up that fails while the file ``marker`` exists (a replacement that cannot start)."""
+    import os
+
+    if os.path.exists(marker):
+        raise RuntimeError(f"{marker} exists")

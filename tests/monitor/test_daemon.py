@@ -203,8 +203,10 @@ def test_analysis_in_worker_processes(tmp_path):
 
 
 def test_an_analysis_process_that_dies_is_replaced(tmp_path):
-    """SIGKILL of the analysis process (the OOM killer, a crash in native code): the window it held is
-    lost and counted, a new process starts (``worker_restarts``), and the windows after it are analysed."""
+    """SIGKILL of the analysis process (the OOM killer, a crash in native code): a new process starts
+    (``worker_restarts``) and the windows after it are analysed; every window cut is analysed or counted as
+    failed, none vanishes (a window the dead process held is lost and counted; one sent after its death is
+    analysed by the successor; which happens depends on timing)."""
     import os
     import signal
 
@@ -218,13 +220,13 @@ def test_an_analysis_process_that_dies_is_replaced(tmp_path):
             assert wait_for(lambda: d.counters["windows_analysed"] == 2, 20)
             (pid,) = d._pool.pids()
             os.kill(pid, signal.SIGKILL)
-            for seq in range(6, 10):  # 2 more windows: the first finds the process dead (lost, counted)
+            for seq in range(6, 10):  # 0.2 s more: 2 more windows
                 tx.send(SPALLED, block(seq, 5.0))
-            assert wait_for(lambda: d.counters["worker_restarts"] == 1 and d.counters["analysis_errors"] >= 1, 30)
-            done = d.counters["windows_analysed"]
+            assert wait_for(lambda: d.counters["worker_restarts"] == 1, 30)
             for seq in range(100, 120):  # 1 s more (after a gap): 9 windows
                 tx.send(SPALLED, block(seq, 5.0))
-            assert wait_for(lambda: d.counters["windows_analysed"] >= done + 9, 30)
+            assert wait_for(lambda: d.counters["windows_analysed"] + d.counters["analysis_errors"] == 13, 30)
+            assert d.counters["windows_analysed"] >= 2 + 9
         assert pid not in d._pool.pids()
         assert d.status()["counters"]["worker_restarts"] == 1
     finally:

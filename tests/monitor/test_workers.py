@@ -13,7 +13,7 @@ import pytest
 
 from monitor.workers import WorkerLost, WorkerPool
 from simulator.errors import BearingMonitorError
-from worker_analyses import fail, hang, pid_and_sum, slow, unpicklable_result, warm_up_that_fails
+from worker_analyses import fail, hang, pid_and_sum, slow, unpicklable_result, warm_up_that_fails, warm_up_unless
 
 
 def test_calls_errors_and_slots():
@@ -88,6 +88,30 @@ def test_a_hung_call_is_cut_off_and_its_process_replaced():
         assert 1.0 <= time.monotonic() - t < 10.0
         assert restarts == [-signal.SIGTERM] and pool.pids() != [old]
         assert pool.run(1, pid_and_sum, [5.0]) == (pool.pids()[0], 5.0)  # the other slot works again
+    finally:
+        pool.close()
+
+
+def test_a_replacement_that_cannot_start_is_retried_with_back_off(tmp_path):
+    """The process dies and its replacement cannot warm up: that call fails, the next ones fail at once
+    (no new process per window) until the back-off has passed, then a replacement starts and answers."""
+    marker = tmp_path / "broken"
+    restarts = []
+    pool = WorkerPool(1, 1, initializer=warm_up_unless, initargs=(str(marker),), on_restart=restarts.append)
+    try:
+        marker.touch()
+        os.kill(pool.pids()[0], signal.SIGKILL)
+        time.sleep(0.2)
+        with pytest.raises(BearingMonitorError, match="did not start"):  # found dead: the restart fails
+            pool.run(0, pid_and_sum, [1.0])
+        t = time.monotonic()
+        with pytest.raises(WorkerLost, match="next attempt"):
+            pool.run(0, pid_and_sum, [1.0])
+        assert time.monotonic() - t < 0.5 and restarts == []
+        marker.unlink()
+        time.sleep(1.2)  # the first back-off is 1 s
+        assert pool.run(0, pid_and_sum, [1.0])[1] == 1.0  # replaced first, then answered: nothing lost
+        assert len(restarts) == 1
     finally:
         pool.close()
 

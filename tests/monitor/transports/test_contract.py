@@ -249,3 +249,21 @@ def test_key_matching_semantics():
     assert key_matches("plant/*/m/b/accel/*", "plant/s/m/b/accel/x")
     assert not key_matches("plant/*/accel/*", "plant/s/m/b/accel/x")
     assert key_matches("plant/**", "plant")  # ** matches zero chunks, as in zenoh
+
+
+def test_an_ended_replay_returns_at_once(tmp_path):
+    """A replay that has delivered its last message is `finished`, and `recv` returns None at once however
+    long the timeout (it used to poll until the timeout: up to 0.1 s of CPU at the end of every replay)."""
+    import time
+
+    from monitor.recording import Recorder
+
+    with Recorder(tmp_path / "rec", metadata={"test": "ended"}) as rec:
+        rec.write_raw(KEY_X, payload(0))
+    with make_transport("mcap", path=str(tmp_path / "rec")) as t:
+        t.subscribe("plant/**")
+        assert not t.finished and t.recv(5.0) is not None
+        start = time.monotonic()
+        assert t.recv(5.0) is None and t.finished
+        assert t.recv(5.0) is None
+        assert time.monotonic() - start < 0.5

@@ -46,8 +46,8 @@ def analyse_and_measure(samples: np.ndarray, fs: float, geometry, shaft_hz: floa
     from monitor.condition import measure
 
     x = np.asarray(samples, dtype=float)
-    spectrum = None
-    if x.ndim == 1 and x.size and np.isfinite(x).all():  # else each call reports the bad window itself
-        spectrum = sfft.rfft(x - x.mean())
+    # A window of the wrong shape is left to each call to report; NaN samples make a NaN spectrum, and
+    # the diagnosis refuses the window before it reads it (its sensor check), as it does without one.
+    spectrum = sfft.rfft(x - x.mean()) if x.ndim == 1 and x.size else None
     d = analyse_window(x, fs, geometry, shaft_hz, units=units, provenance=provenance, spectrum=spectrum)
     return d, measure(x, fs, units, shaft_hz, iso, spectrum=spectrum)

@@ -101,6 +101,9 @@ def _compare(f, a, name, f0, **kw):
 
 @pytest.mark.parametrize("compiled", [True, False])
 def test_match_family_bit_identical_on_random_spectra(compiled, monkeypatch):
+    """compiled: the kernel against the numpy form, bit for bit, with no case falling back. Not compiled
+    (numba unavailable): the comparison is then of the numpy form with itself; what that case checks is
+    that every call takes the fallback and none fails."""
     if compiled:
         assert peaks._family_kernel() is not False
     else:

@@ -11,6 +11,15 @@ whose GIL the ingest needs. Sampled with ``py-spy --gil`` during a replay, that 
 the daemon process's GIL time. Here a call is one pickle and one ``send`` in the calling thread, and one
 ``recv``. And a process that dies costs only its own slots: the executor broke as a whole.
 
+Arrays travel through shared memory: each slot has a buffer (an anonymous ``memfd``, its descriptor
+passed once down the slot's socket) into which `run` copies the numpy array arguments, and the worker
+reads them in place, as read-only views. Through the pipe, a 200 KB window cost ~0.3 ms of CPU in the
+daemon's process (pickling, and the kernel copying it through the socket's 64 KB buffer in pieces) and
+~0.2 ms in the worker; through the buffer, ~20 µs and ~10 µs (measured with a spawned worker echoing
+3000 windows). Only one call per slot is in flight, so a buffer is written only while its worker is
+not reading it. An anonymous memfd has no name to leak: it is freed when the last process mapping it
+ends, however it ends. Where ``os.memfd_create`` does not exist (not Linux), arrays are pickled.
+
 A process that dies (killed, out of memory, a crash in native code), or hangs over a call longer than
 ``call_timeout_s`` (then it is killed), makes `run` raise `WorkerLost` for the calls it held; the first
 slot to notice starts a new process for that slot group (warmed up like the first), calls ``on_restart``
@@ -18,19 +27,87 @@ once, and later calls go to the new process.
 """
 from __future__ import annotations
 
+import mmap
 import multiprocessing
 import os
 import signal
 import threading
 import time
 from multiprocessing.connection import wait
+from multiprocessing.reduction import recv_handle, send_handle
 from typing import Any, Callable
 
+import numpy as np
+
 from simulator.errors import BearingMonitorError
+
+#: Whether arrays go through shared memory (`os.memfd_create` is Linux's; elsewhere they are pickled).
+SHARED_ARRAYS = hasattr(os, "memfd_create")
+#: A slot's first buffer; it grows (doubling) to fit the largest call (a 1 s window at 51.2 kHz: 400 KB).
+_FIRST_BUFFER_BYTES = 1 << 20
+_ALIGN = 64  # each array starts on a cache line (and at a multiple of every dtype's alignment)
 
 
 class WorkerLost(BearingMonitorError):
     """The analysis process died while it held this call (the call's result is lost)."""
+
+
+class _SharedArray:
+    """Stands in a call's arguments for an array that was copied into the slot's buffer."""
+
+    __slots__ = ("offset", "shape", "dtype")
+
+    def __init__(self, offset: int, shape: tuple, dtype: str) -> None:
+        self.offset, self.shape, self.dtype = offset, shape, dtype
+
+    def view(self, buffer: mmap.mmap) -> np.ndarray:
+        a = np.frombuffer(buffer, dtype=self.dtype, count=int(np.prod(self.shape)), offset=self.offset)
+        a.flags.writeable = False  # the daemon's copy: an analysis that wrote to its input would fail here
+        return a.reshape(self.shape)
+
+
+class _SlotBuffer:
+    """The daemon's side of one slot's shared buffer: an anonymous memfd mapped here, and its size."""
+
+    def __init__(self, nbytes: int) -> None:
+        self.nbytes = nbytes
+        self.fd = os.memfd_create("bearing-monitor-window", os.MFD_CLOEXEC)
+        try:
+            os.ftruncate(self.fd, nbytes)
+            self.map = mmap.mmap(self.fd, nbytes)
+        except BaseException:
+            os.close(self.fd)
+            raise
+
+    def close_fd(self) -> None:
+        """Once the worker has its own descriptor (the mapping keeps the memory)."""
+        if self.fd >= 0:
+            os.close(self.fd)
+            self.fd = -1
+
+
+def _share_arrays(args: tuple, buffer: _SlotBuffer | None) -> tuple[tuple, _SlotBuffer | None]:
+    """Copy ``args``' numeric numpy arrays into ``buffer`` (a new, larger one if they do not fit),
+    replacing them by `_SharedArray`s. Returns the args to send and the buffer (new or the same)."""
+    where, end = [], 0
+    for a in args:
+        if isinstance(a, np.ndarray) and a.dtype.kind in "biufc":
+            where.append(end)
+            end += -(-a.nbytes // _ALIGN) * _ALIGN
+        else:
+            where.append(None)
+    if end == 0:
+        return args, buffer
+    if buffer is None or buffer.nbytes < end:
+        buffer = _SlotBuffer(max(end, _FIRST_BUFFER_BYTES, 2 * buffer.nbytes if buffer else 0))
+    out = []
+    for a, offset in zip(args, where):
+        if offset is None:
+            out.append(a)
+            continue
+        np.frombuffer(buffer.map, dtype=a.dtype, count=a.size, offset=offset).reshape(a.shape)[...] = a
+        out.append(_SharedArray(offset, a.shape, a.dtype.str))
+    return tuple(out), buffer
 
 
 def _serve(conns: list, initializer: Callable | None, initargs: tuple) -> None:
@@ -41,14 +118,23 @@ def _serve(conns: list, initializer: Callable | None, initargs: tuple) -> None:
         initializer(*initargs)
     for c in conns:
         c.send(("ready", os.getpid()))
+    buffers: dict[Any, mmap.mmap] = {}  # pipe → its slot's shared buffer, mapped here
     while conns:
         for c in wait(conns):
             try:
-                fn, args = c.recv()
+                fn, args, new_buffer = c.recv()
+                if new_buffer:  # the daemon grew (or first made) the slot's buffer: its descriptor follows
+                    fd = recv_handle(c)
+                    try:
+                        buffers[c] = mmap.mmap(fd, new_buffer)  # the old one goes with its last view
+                    finally:
+                        os.close(fd)
             except (EOFError, OSError):  # the daemon is gone (or dropped this pipe)
                 conns.remove(c)
+                buffers.pop(c, None)
                 continue
             try:
+                args = tuple(a.view(buffers[c]) if isinstance(a, _SharedArray) else a for a in args)
                 answer = ("ok", fn(*args))
             except BaseException as exc:  # the caller gets it raised, as a pool's future would
                 answer = ("err", exc)
@@ -58,6 +144,7 @@ def _serve(conns: list, initializer: Callable | None, initargs: tuple) -> None:
                 conns.remove(c)
             except Exception as exc:  # an exception or result that does not pickle: say what it was
                 c.send(("err", RuntimeError(f"analysis result could not be sent back: {exc!r}")))
+            del args, answer  # no view of the buffer outlives its call
 
 
 class _Process:
@@ -71,6 +158,8 @@ class _Process:
     def __init__(self, ctx, n_slots: int, initializer, initargs) -> None:
         ours, theirs = zip(*(ctx.Pipe(duplex=True) for _ in range(n_slots)))
         self.conns = list(ours)
+        # Each pipe's shared buffer, made at its first call with arrays; a new process gets new ones.
+        self.buffers: list[_SlotBuffer | None] = [None] * n_slots
         # spawn, not fork: forking a process that runs zenoh's threads can inherit a held lock.
         self.process = ctx.Process(target=_serve, args=(list(theirs), initializer, initargs), daemon=True,
                                    name="bearing-monitor-analysis")
@@ -160,7 +249,20 @@ class WorkerPool:
             proc = self._procs[k]
         try:
             conn = proc.conns[j]
-            conn.send((fn, args))
+            if SHARED_ARRAYS:
+                old = proc.buffers[j]
+                args, buffer = _share_arrays(args, old)
+                if buffer is not old:
+                    proc.buffers[j] = buffer
+                    try:
+                        conn.send((fn, args, buffer.nbytes))
+                        send_handle(conn, buffer.fd, proc.process.pid)
+                    finally:
+                        buffer.close_fd()
+                else:
+                    conn.send((fn, args, 0))
+            else:
+                conn.send((fn, args, 0))
             if self._call_timeout_s is not None and not conn.poll(self._call_timeout_s):
                 self._replace(k, proc)
                 raise WorkerLost(f"the analysis process took more than {self._call_timeout_s:g} s over this "

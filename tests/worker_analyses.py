@@ -65,3 +65,22 @@ def warm_up_unless(marker):
 
     if os.path.exists(marker):
         raise RuntimeError(f"{marker} exists")
+
+
+def where_from(*arrays):
+    """For each array argument: (a copy of it, what holds its memory in the worker, writeable flag).
+    Arrays sent through the slot's shared buffer are views of an ``mmap``; pickled ones are not."""
+    out = []
+    for a in arrays:
+        base = a
+        while isinstance(getattr(base, "base", None), np.ndarray):
+            base = base.base
+        holder = base.base.obj if isinstance(base.base, memoryview) else base.base
+        out.append((np.array(a), type(holder).__name__ if holder is not None else "its own", a.flags.writeable))
+    return out
+
+
+def scale_in_place(a):
+    """An analysis that (wrongly) writes into its input."""
+    a *= 2.0
+    return a

@@ -11,9 +11,11 @@ import time
 import numpy as np
 import pytest
 
+from monitor import workers
 from monitor.workers import WorkerLost, WorkerPool
 from simulator.errors import BearingMonitorError
-from worker_analyses import fail, hang, pid_and_sum, slow, unpicklable_result, warm_up_that_fails, warm_up_unless
+from worker_analyses import (fail, hang, pid_and_sum, scale_in_place, slow, unpicklable_result, warm_up_that_fails,
+                             warm_up_unless, where_from)
 
 
 def test_calls_errors_and_slots():
@@ -39,6 +41,57 @@ def test_calls_errors_and_slots():
         for t in threads:
             t.join(10)
         assert {s: v[1] for s, v in out.items()} == {s: 1000.0 * s for s in range(4)}
+    finally:
+        pool.close()
+
+
+@pytest.mark.skipif(not workers.SHARED_ARRAYS, reason="no os.memfd_create here: arrays are pickled")
+def test_arrays_travel_through_the_slot_s_shared_buffer():
+    """Numeric array arguments reach the worker as read-only views of the slot's shared buffer, equal to
+    what was sent bit for bit (any dtype, shape or memory layout); the buffer grows past its first 1 MiB
+    for a larger call and later calls of any size still read right."""
+    rng = np.random.default_rng(7)
+    window = rng.normal(size=25_600)  # a 1 s window of the rig channel
+    block = rng.integers(-32768, 32767, size=(30, 64), dtype=np.int16)
+    strided = rng.normal(size=(40, 30)).astype(np.float32)[::2, ::3]  # not contiguous
+    pool = WorkerPool(1, 2)
+    try:
+        for slot in (0, 1):
+            got = pool.run(slot, where_from, window, block, strided)
+            for (copy, origin, writeable), sent in zip(got, (window, block, strided)):
+                assert origin == "mmap" and not writeable
+                assert copy.dtype == sent.dtype and copy.shape == sent.shape
+                assert np.array_equal(copy, sent)
+        big = rng.normal(size=300_000)  # 2.4 MB: a new, larger buffer, its descriptor sent first
+        ((copy, origin, _),) = pool.run(0, where_from, big)
+        assert origin == "mmap" and np.array_equal(copy, big)
+        for a in (window[:100], big[::-1], window):  # smaller calls after the growth
+            ((copy, _, _),) = pool.run(0, where_from, a)
+            assert np.array_equal(copy, a)
+    finally:
+        pool.close()
+
+
+def test_an_analysis_that_writes_into_its_window_is_told_so():
+    """The daemon's copy of a window is not the worker's to change: writing into it raises (through the
+    pipe, where arrays are pickled, it would silently change only the worker's copy)."""
+    pool = WorkerPool(1, 1)
+    try:
+        if workers.SHARED_ARRAYS:
+            with pytest.raises(ValueError, match="read-only"):
+                pool.run(0, scale_in_place, np.ones(1000))
+        assert pool.run(0, pid_and_sum, np.ones(1000))[1] == 1000.0  # the process goes on
+    finally:
+        pool.close()
+
+
+def test_without_shared_memory_arrays_are_pickled(monkeypatch):
+    monkeypatch.setattr(workers, "SHARED_ARRAYS", False)
+    pool = WorkerPool(1, 1)
+    try:
+        a = np.arange(50_000.0)
+        ((copy, origin, _),) = pool.run(0, where_from, a)
+        assert origin != "mmap" and np.array_equal(copy, a)
     finally:
         pool.close()
 
@@ -70,6 +123,7 @@ def test_a_dead_process_is_replaced_once_and_the_other_goes_on():
         assert new not in (first, second) and pool.pids()[1] == second
         assert pool.run(0, pid_and_sum, [2.0]) == (new, 2.0)
         assert pool.run(2, pid_and_sum, [3.0]) == (new, 3.0)
+        assert pool.run(2, pid_and_sum, np.full(30_000, 0.5)) == (new, 15_000.0)  # its own new buffer
         assert pool.run(1, pid_and_sum, [4.0]) == (second, 4.0)
     finally:
         pool.close()

@@ -58,6 +58,10 @@ class EnvelopeSpectrum:
         return float(self.freqs_hz[1] - self.freqs_hz[0])
 
 
+#: Bins of margin between f_max and the lowest folded component of the squared envelope (see ses_from_rfft).
+_FOLD_GUARD = 64
+
+
 def band_bins(n: int, fs: float, low_hz: float | None, high_hz: float | None) -> tuple[int, int]:
     """Half-open range [i0, i1) of rfft bins of an n-sample record inside the band (DC and Nyquist excluded)."""
     df = fs / n
@@ -104,9 +108,16 @@ def ses_from_rfft(
     df = fs / n
     m = i1 - i0
     f_max = m * df if f_max_hz is None else float(f_max_hz)
-    # |c|² has content up to the band width m·df: sample it at ≥ 2·(that) to avoid aliasing, and at
-    # least 2·f_max so the grid reaches f_max.
-    length = sfft.next_fast_len(max(2 * m, int(math.ceil(2.0 * f_max / df)) + 2), real=False)
+    k_max = int(math.ceil(f_max / df))
+    # |c|² has content up to the band width m·df. Sampled at L·df, content at f folds to L·df − f, so
+    # L ≥ m + k_max keeps every fold above f_max, where the grid is cut; _FOLD_GUARD bins more keep the
+    # Hann window's sidelobes of the folds (−31 dB, then −18 dB/octave) out of the kept bins: against
+    # L = 2m (no fold at all) the kept amplitudes move by < 1e-7 of their maximum (tested: rig windows
+    # and white noise, 12 to 51.2 kHz; the features of 85 CWRU windows by < 4e-7 relative, no verdict
+    # changed), and L = 2m costs ~30 % more (0.33 → 0.25 ms for a 6.4 kHz band at 25.6 kHz).
+    # L ≥ 2·k_max + 2 so the half-bin grid reaches f_max. 5-smooth L: the padded real FFT of 2L is the
+    # largest transform here, and pocketfft's 7- and 11-factor lengths cost up to 1.5× as much.
+    length = sfft.next_fast_len(max(min(2 * m, m + k_max + _FOLD_GUARD), 2 * k_max + 2), real=True)
     # In place where the numbers allow it (the same operations in the same order as the plain
     # expressions): a wide band makes these arrays ~1 MB, and two analyses at once on this machine's two
     # cores slow each other through memory traffic more than through arithmetic.

@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 from scipy import signal
 
-from monitor.dsp.envelope import squared_envelope, squared_envelope_spectrum
+from monitor.dsp.envelope import ses_from_rfft, squared_envelope, squared_envelope_spectrum
 from simulator.errors import InputError
 
 
@@ -86,3 +86,28 @@ def test_input_not_mutated():
     squared_envelope_spectrum(ro, 12000.0, (2000.0, 4000.0))
     squared_envelope(ro, 12000.0, (2000.0, 4000.0))
     np.testing.assert_array_equal(ro, x)
+
+
+@pytest.mark.parametrize("fs, band, f_max", [(25_600.0, (6400.0, 12_800.0), 2175.0),  # the rig's kurtogram band
+                                             (25_600.0, (2500.0, 5500.0), 404.0),  # the rig surfaces' band
+                                             (12_000.0, (1542.0, 6000.0), 1402.0),  # the classifier's, CWRU rate
+                                             (51_200.0, (3000.0, 25_000.0), 1000.0)])
+def test_a_grid_cut_at_f_max_lets_the_squared_envelope_fold_above_it(fs, band, f_max):
+    """With f_max below the band width, the squared envelope is sampled at only ~(band + f_max) instead of
+    2·band: its content above f_max folds, but lands above f_max + the guard. Against the unfolded
+    transform (every bin of the envelope kept, then cut), the kept amplitudes agree to 1e-7 of their
+    maximum, on an impulsive rig window and on white noise."""
+    from simulator.defects import Defect
+    from simulator.rig import Rig
+
+    n = int(fs)
+    rig = Rig(defects=[Defect(kind="outer")], rpm=5000, fs=fs, sensor=True)
+    rig.read(n)
+    for x in (rig.read(n).accel_ms2[:, 0], np.random.default_rng(1).normal(size=n)):
+        spectrum = np.fft.rfft(x)
+        cut = ses_from_rfft(spectrum, n, fs, band, f_max_hz=f_max)
+        full = ses_from_rfft(spectrum, n, fs, band)  # f_max = band width: no fold
+        assert cut.freqs_hz[-1] >= f_max and cut.dc == pytest.approx(full.dc, rel=1e-12)
+        assert np.array_equal(cut.freqs_hz, full.freqs_hz[:cut.freqs_hz.size])
+        diff = np.abs(cut.amplitude - full.amplitude[:cut.amplitude.size])
+        assert diff.max() < 1e-7 * full.amplitude[:cut.amplitude.size].max()

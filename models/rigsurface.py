@@ -26,6 +26,7 @@ import numpy as np
 
 from models.doe import Factor
 from models.rsm import FittedSurface, fit_surface
+from models.terms import INTERCEPT
 from simulator.errors import InputError
 
 BUNDLE_SCHEMA = "bearing-monitor.rsm-bundle/1"
@@ -107,32 +108,30 @@ class RigSurfaces:
             self.model_card = dict(bundle.get("model_card", {}))
             self._s = {h: {r: FittedSurface.from_dict(bundle["surfaces"][h][r]) for r in self.responses}
                        for h in HYPOTHESES}
+            # Asked twice a window (`applicability`): a min/max over the fitted runs, done once.
+            self._speed_range = tuple(self._s["healthy"][self.responses[0]].factor_ranges["D"])
         except (KeyError, TypeError) as exc:
             raise InputError(f"malformed rig surface bundle: {exc}") from None
-        self._plans: dict[tuple, tuple] = {}
+        self._plans: dict[tuple, _EvidencePlan] = {}
 
     def surface(self, hypothesis: str, response: str) -> FittedSurface:
         return self._s[hypothesis][response]
 
-    def predict_together(self, hypothesis: str, responses: Sequence[str], points: Mapping[str, np.ndarray]
-                         ) -> np.ndarray:
-        """``predict_model_scale`` of the hypothesis's surfaces of ``responses`` at the same points, shape
-        (n, len(responses)): one design matrix and one product when they share the design. Which they do,
-        and their coefficient matrix, is worked out once per (hypothesis, responses): every window asks
-        for the same four, and rebuilding the keys and columns each time was half the evidence's cost."""
-        key = (hypothesis, tuple(responses))
+    def evidence_plan(self, hypothesis: str, responses: Sequence[str], n_width: int) -> "_EvidencePlan":
+        """What `rsm_evidence` needs of the hypothesis's surfaces of ``responses`` that no window changes
+        (its width grid of ``n_width`` points, the coefficients, the design matrix's speed-free columns),
+        worked out on first use and kept: every window asks for the same ones."""
+        key = (hypothesis, tuple(responses), int(n_width))
         plan = self._plans.get(key)
         if plan is None:  # a race between analysis threads only computes the same plan twice
             surfs = [self.surface(hypothesis, r) for r in responses]
-            plan = self._plans[key] = (surfs, _shared_coefficients(surfs))
-        surfs, coefficients = plan
-        if coefficients is None:
-            return np.column_stack([s.predict_model_scale(points) for s in surfs])
-        return surfs[0].design_matrix(points) @ coefficients
+            widths = None if HYPOTHESES[hypothesis] is None else np.linspace(*self.width_range_mm(hypothesis), n_width)
+            plan = self._plans[key] = _EvidencePlan(surfs, widths)
+        return plan
 
     @property
     def speed_range_rpm(self) -> tuple[float, float]:
-        return tuple(self._s["healthy"][self.responses[0]].factor_ranges["D"])
+        return self._speed_range
 
     def width_range_mm(self, hypothesis: str) -> tuple[float, float]:
         return tuple(self._s[hypothesis][self.responses[0]].factor_ranges["S"])
@@ -167,6 +166,57 @@ def applicability(surfaces: RigSurfaces, *, rpm: float, fs: float | None = None,
     return reasons
 
 
+class _EvidencePlan:
+    """One hypothesis's surfaces of the responses used, prepared for evaluation at a window's speed.
+
+    The prediction of every response at every grid width S (mm) and the window's speed D (rpm), log10
+    scale, shape (n, k): ``FittedSurface.design_matrix`` of the points {S: widths, D: rpm} times the
+    coefficient columns, as `predict_model_scale` computes it but for all k responses in one product when
+    they share one design matrix (every response of a hypothesis does). Of that matrix, the intercept and
+    the terms of S alone depend only on the fitted coding and the width grid and are computed here once;
+    the terms with D (D, S·D, D²) are computed per window, by the same `Term.column` on the same coded
+    values, so the matrix and its product are the same numbers (bit for bit) as building it whole.
+    """
+
+    def __init__(self, surfs: Sequence[FittedSurface], widths: np.ndarray | None):
+        self.surfs = list(surfs)
+        self.widths = widths  # mm, None for the healthy hypothesis (no width)
+        self.n = 1 if widths is None else len(widths)
+        self.sd = np.array([s.std_dev if s.std_dev else float("nan") for s in surfs])  # residual s.d., log10
+        self.coefficients = _shared_coefficients(surfs)  # (p, k), or None: evaluated one surface at a time
+        if self.coefficients is None:
+            return
+        s0 = surfs[0]
+        given = ["D"] if widths is None else ["S", "D"]
+        if "D" not in s0.model_factors or not set(s0.model_factors) <= set(given):
+            raise InputError(f"rig surfaces over {s0.model_factors}; evidence gives values of {given}")
+        self._speed = s0.factor_map["D"]
+        self._coded = {} if widths is None else {"S": s0.factor_map["S"].to_coded(widths)}
+        terms = (INTERCEPT, *s0.terms)
+        self._template = np.empty((self.n, len(terms)))  # C order, as model_matrix's column_stack
+        self._with_speed = []  # (column, term) filled per window
+        for j, t in enumerate(terms):
+            if "D" in t.factors:
+                self._with_speed.append((j, t))
+            else:
+                self._template[:, j] = t.column(self._coded, self.n)
+
+    def predict(self, rpm: float) -> np.ndarray:
+        """Log10 predictions at the widths and ``rpm``, shape (n, k)."""
+        if self.coefficients is None:
+            pts = {"D": np.full(self.n, float(rpm))}
+            if self.widths is not None:
+                pts["S"] = self.widths
+            return np.column_stack([s.predict_model_scale(pts) for s in self.surfs])
+        # The speed coded as design_matrix codes it (a 1-element array: every grid point has it), and
+        # each of its terms broadcast over the grid (S·D: the coded widths times it, in Term.column's order).
+        coded = {**self._coded, "D": self._speed.to_coded(np.array([float(rpm)]))}
+        X = self._template.copy()
+        for j, t in self._with_speed:
+            X[:, j] = t.column(coded, self.n)
+        return X @ self.coefficients
+
+
 def _shared_coefficients(surfs: Sequence[FittedSurface]) -> np.ndarray | None:
     """The coded coefficients of ``surfs`` as columns, shape (p, len(surfs)), if they share one design
     matrix (every response of one hypothesis does); None if they do not."""
@@ -199,28 +249,19 @@ def rsm_evidence(surfaces: RigSurfaces, measured: Mapping[str, float], *, rpm: f
         reasons.append(f"responses {bad} are not positive finite numbers (log10 surfaces)")
     if reasons:
         return {"applicable": False, "reasons": reasons, "best": None, "hypotheses": {}}
+    log_measured = np.array([math.log10(measured[r]) for r in used])
     out = {}
-    for hyp, col in HYPOTHESES.items():
-        if col is None:
-            widths = None
-            pts = {"D": np.array([rpm])}
-        else:
-            lo, hi = surfaces.width_range_mm(hyp)
-            widths = np.linspace(lo, hi, n_width)
-            pts = {"S": widths, "D": np.full(n_width, float(rpm))}
-        surfs = [surfaces.surface(hyp, r) for r in used]
-        pred = surfaces.predict_together(hyp, used, pts)  # (n points, n responses), log10 scale
-        z = {}
-        for j, (r, s) in enumerate(zip(used, surfs)):
-            sd = s.std_dev if s.std_dev else float("nan")
-            z[r] = (math.log10(measured[r]) - pred[:, j]) / sd
-        chi2 = sum(v ** 2 for v in z.values())
+    for hyp in HYPOTHESES:
+        plan = surfaces.evidence_plan(hyp, used, n_width)
+        pred = plan.predict(rpm)  # (n points, n responses), log10 scale
+        z = (log_measured - pred) / plan.sd  # standardised residuals, (n points, n responses)
+        chi2 = sum(zr ** 2 for zr in z.T)  # a Python sum over the responses, in their order
         k = int(np.argmin(chi2))
         entry = {"chi2": float(chi2[k]), "responses": {
             r: {"measured": float(measured[r]), "predicted": float(s.inverse_transform(pred[k, j])),
-                "z": float(z[r][k])} for j, (r, s) in enumerate(zip(used, surfs))}}
-        if widths is not None:
-            entry["width_mm"] = float(widths[k])
+                "z": float(z[k, j])} for j, (r, s) in enumerate(zip(used, plan.surfs))}}
+        if plan.widths is not None:
+            entry["width_mm"] = float(plan.widths[k])
         out[hyp] = entry
     chis = np.array([out[h]["chi2"] for h in out])
     w = np.exp(-(chis - chis.min()) / 2)

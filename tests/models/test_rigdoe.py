@@ -190,27 +190,34 @@ def test_rsm_assessor_measures_from_the_diagnosis_spectrum():
 
 def test_surfaces_of_one_hypothesis_predict_together_as_one_by_one():
     # rsm_evidence evaluates all responses of a hypothesis with one design matrix (they share terms and
-    # coding); the same numbers as each surface's own predict_model_scale, to rounding (1e-12 relative).
+    # coding), prepared once per bundle; the same numbers as each surface's own predict_model_scale, to
+    # rounding (1e-12 relative: one matrix product instead of one per response).
     import json
 
     from models.rigsurface import HYPOTHESES, SHIPPED, RigSurfaces, _shared_coefficients
 
     b = load_bundle()
-    pts = {"S": np.linspace(0.5, 2.0, 7), "D": np.full(7, 3210.0)}
     for hyp in HYPOTHESES:
         surfs = [b.surface(hyp, r) for r in b.responses]
         assert len({s.design_key for s in surfs}) == 1
-        p = pts if hyp != "healthy" else {"D": pts["D"][:1]}
-        alone = np.column_stack([s.predict_model_scale(p) for s in surfs])
-        for _ in range(2):  # the cached plan gives the same as the first call
-            np.testing.assert_allclose(b.predict_together(hyp, b.responses, p), alone, rtol=1e-12, atol=0)
-    # Surfaces with different designs (a hypothesis whose first response has the healthy surface's D-only
+        plan = b.evidence_plan(hyp, b.responses, 7)
+        assert b.evidence_plan(hyp, b.responses, 7) is plan  # prepared once
+        for rpm in (3210.0, 1000.0, 3210.0):  # the plan holds nothing of an earlier speed
+            p = {"D": np.full(7 if plan.widths is not None else 1, rpm)}
+            if plan.widths is not None:
+                p["S"] = plan.widths
+            alone = np.column_stack([s.predict_model_scale(p) for s in surfs])
+            np.testing.assert_allclose(plan.predict(rpm), alone, rtol=1e-12, atol=0)
+    # Surfaces with different designs (a hypothesis whose last response has the healthy surface's D-only
     # design, the others S and D) are evaluated one by one.
     data = json.loads(SHIPPED.read_text(encoding="utf-8"))
-    r0 = data["responses"][0]
-    data["surfaces"]["outer_race"][r0] = data["surfaces"]["healthy"][r0]
+    r_last = data["responses"][-1]
+    data["surfaces"]["outer_race"][r_last] = data["surfaces"]["healthy"][r_last]
     mixed_bundle = RigSurfaces(data)
     mixed = [mixed_bundle.surface("outer_race", r) for r in mixed_bundle.responses]
     assert _shared_coefficients(mixed) is None
-    np.testing.assert_array_equal(mixed_bundle.predict_together("outer_race", mixed_bundle.responses, pts),
-                                  np.column_stack([s.predict_model_scale(pts) for s in mixed]))
+    widths = np.linspace(*b.width_range_mm("outer_race"), 7)
+    pts = {"S": widths, "D": np.full(7, 3210.0)}
+    plan = mixed_bundle.evidence_plan("outer_race", mixed_bundle.responses, 7)
+    np.testing.assert_array_equal(plan.widths, widths)
+    np.testing.assert_array_equal(plan.predict(3210.0), np.column_stack([s.predict_model_scale(pts) for s in mixed]))

@@ -25,6 +25,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from scipy.special import expit
 
 from monitor.dsp.features import FEATURE_VERSION
 from simulator.errors import InputError
@@ -282,8 +283,126 @@ class _Unsupported(Exception):
     """A model structure `FastPredictor` does not reproduce: the scikit-learn path stays in use."""
 
 
+_KERNELS = None
+
+
+def _kernels():
+    """The compiled kernels of `FastPredictor` (`_compile_kernels`; attributes ``forest``, ``ovr``,
+    ``normalise``), or False if numba cannot compile them (e.g. a read-only install with no writable cache
+    directory): the callers then take their numpy forms, which give the same numbers, only slower.
+
+    Each kernel does the operations of the numpy/scikit-learn code it replaces, in the same order, in
+    float64 without fast-math (no reassociation, no fused multiply-add): bit for bit the same results
+    (tests/models/test_fast_predictor_kernels.py). For one window they remove the per-element Python and
+    numpy call overhead: ~240 µs → ~70 µs for the shipped ensemble's three members."""
+    global _KERNELS
+    if _KERNELS is None:
+        try:
+            _KERNELS = _compile_kernels()
+        except Exception:
+            _KERNELS = False
+    return _KERNELS
+
+
+def warm_up() -> None:
+    """Load (or compile, cached on disk) the kernels now, with the argument types of the live calls, so that
+    the first window does not pay it (~0.5 s from the cache, ~2 s to compile). `FastPredictor` calls it:
+    loading the shipped classifier (`monitor.pipeline.warm_up`) warms them."""
+    global _KERNELS
+    kernels = _kernels()
+    if kernels is False:
+        return
+    i = np.zeros(1, dtype=np.intp)
+    try:  # a one-leaf forest, 3 classes' votes, a row to normalise
+        kernels.forest(np.zeros((1, 1), dtype=np.float32), i, np.full(1, -1, dtype=np.intp), i, i,
+                       np.zeros(1), np.ones((1, 2)), np.empty((1, 2)))
+        kernels.ovr(np.zeros((1, 3)), np.empty((1, 3)))
+        kernels.normalise(np.ones((1, 3)), np.full(1, 3.0))
+    except Exception:  # numba compiles on the first call: if it cannot here, the numpy forms
+        _KERNELS = False
+
+
+def _compile_kernels():
+    # Plain nested functions without closure cells, as in monitor.dsp.peaks: numba's disk cache then
+    # serves every later process.
+    import types
+
+    from numba import njit
+
+    # error_model="numpy": no Python ZeroDivisionError checks (no divisor here can be zero anyway).
+    @njit(cache=True, nogil=True, error_model="numpy")
+    def forest(x32, roots, left, right, feature, threshold, value, out):
+        """`_FastForest._predict_proba_numpy` sample by sample: each tree walked from its root (``x <=
+        threshold`` in float64 on the float32 input, as ``Tree.apply``; ``left == -1`` marks a leaf), the
+        leaf rows of ``value`` summed tree after tree in the forest's order (what the cumulative sum
+        gives: ((v0 + v1) + v2) + ...), divided by the number of trees. ``out``: (samples, classes)."""
+        n_trees = roots.shape[0]
+        n_classes = value.shape[1]
+        for s in range(x32.shape[0]):
+            for t in range(n_trees):
+                node = roots[t]
+                while left[node] != -1:
+                    if np.float64(x32[s, feature[node]]) <= threshold[node]:
+                        node = left[node]
+                    else:
+                        node = right[node]
+                if t == 0:
+                    for c in range(n_classes):
+                        out[s, c] = value[node, c]
+                else:
+                    for c in range(n_classes):
+                        out[s, c] += value[node, c]
+            for c in range(n_classes):
+                out[s, c] /= n_trees
+        return out
+
+    @njit(cache=True, nogil=True, error_model="numpy")
+    def ovr(dec, out):
+        """`sklearn.utils.multiclass._ovr_decision_function(dec < 0, -dec, n_classes)` for the one-vs-one
+        decision values ``dec`` (samples, pairs (i, j) with i < j in libsvm's order): the same votes and
+        confidence sums, accumulated pair after pair in the same order, and the same transform
+        votes + s / (3 (|s| + 1)). ``out``: (samples, n_classes)."""
+        n_classes = out.shape[1]
+        votes = np.empty(n_classes)
+        conf = np.empty(n_classes)
+        for s in range(dec.shape[0]):
+            votes[:] = 0.0
+            conf[:] = 0.0
+            k = 0
+            for i in range(n_classes):
+                for j in range(i + 1, n_classes):
+                    c = -dec[s, k]  # the confidence of pair k
+                    conf[i] -= c
+                    conf[j] += c
+                    if dec[s, k] < 0:  # the pair predicts its second class (NaN: the first, as there)
+                        votes[j] += 1
+                    else:
+                        votes[i] += 1
+                    k += 1
+            for i in range(n_classes):
+                out[s, i] = votes[i] + conf[i] / (3 * (abs(conf[i]) + 1))
+        return out
+
+    @njit(cache=True, nogil=True, error_model="numpy")
+    def normalise(proba, denominator):
+        """The end of `_CalibratedClassifier.predict_proba`, in place on ``proba`` (samples, classes): each
+        row divided by its sum ``denominator`` (uniform 1/n_classes where that is 0), values in (1, 1 +
+        1e-5] set to 1. Elementwise, so bit for bit numpy's divide and mask."""
+        n_classes = proba.shape[1]
+        for s in range(proba.shape[0]):
+            d = denominator[s]
+            for c in range(n_classes):
+                v = proba[s, c] / d if d != 0 else 1 / n_classes
+                if 1.0 < v and v <= 1.0 + 1e-5:
+                    v = 1.0
+                proba[s, c] = v
+        return proba
+
+    return types.SimpleNamespace(forest=forest, ovr=ovr, normalise=normalise)
+
+
 class _FastForest:
-    """A single-output random forest's ``predict_proba`` with all trees walked at once (numpy, no joblib).
+    """A single-output random forest's ``predict_proba`` with all trees walked in one call (no joblib).
 
     The same arithmetic as `_forest_proba` (hence as scikit-learn's): X cast to float32 as the trees
     were fitted on, ``x <= threshold`` compared in float64 at every split (Cython ``Tree.apply``), each
@@ -291,6 +410,10 @@ class _FastForest:
     cumulative sum is sequential by definition, unlike ``sum``'s pairwise reduction), divided by the
     number of trees. Non-finite inputs never get here (`FastPredictor` rejects them first), so the NaN
     branch of ``apply`` (``missing_go_to_left``) is not needed.
+
+    The walk runs in the compiled ``forest`` kernel (`_kernels`; ~45 µs → ~5 µs for 100 trees and one
+    window): the same float32 cast, float64 comparisons and sequential sum. `_predict_proba_numpy`, all
+    trees a level at a time by fancy indexing, is the form without numba.
     """
 
     def __init__(self, forest) -> None:
@@ -309,17 +432,31 @@ class _FastForest:
             feat.append(np.where(leaf, 0, t.feature))
             thr.append(t.threshold)
             val.append(t.value[:, 0, : self.n_classes])
-        self.left = np.concatenate(left)
-        self.right = np.concatenate(right)
+        # Contiguous, of fixed dtypes: the kernel's compiled signature (one, loaded by `warm_up`).
+        self.roots = np.ascontiguousarray(self.roots, dtype=np.intp)
+        self.left = np.ascontiguousarray(np.concatenate(left), dtype=np.intp)
+        self.right = np.ascontiguousarray(np.concatenate(right), dtype=np.intp)
         self.leaf = self.left == -1
-        self.feature = np.concatenate(feat)
-        self.threshold = np.concatenate(thr).astype(np.float64)
-        self.value = np.concatenate(val).astype(np.float64)
+        self.feature = np.ascontiguousarray(np.concatenate(feat), dtype=np.intp)
+        self.threshold = np.ascontiguousarray(np.concatenate(thr), dtype=np.float64)
+        self.value = np.ascontiguousarray(np.concatenate(val), dtype=np.float64)
         self.n_trees = len(trees)
+        if self.n_trees == 0:
+            raise _Unsupported("forest without trees")
 
     def predict_proba(self, X: np.ndarray) -> np.ndarray:
         if X.shape[1] != self.n_features:
             raise ValueError(f"X has {X.shape[1]} features, the forest expects {self.n_features}")
+        kernels = _kernels()
+        if kernels is False:
+            return self._predict_proba_numpy(X)
+        x32 = np.ascontiguousarray(X, dtype=np.float32)
+        out = np.empty((x32.shape[0], self.n_classes))
+        kernels.forest(x32, self.roots, self.left, self.right, self.feature, self.threshold, self.value, out)
+        return out
+
+    def _predict_proba_numpy(self, X: np.ndarray) -> np.ndarray:
+        """`predict_proba` without numba: all trees a level at a time, by fancy indexing."""
         x32 = np.asarray(X, dtype=np.float32)
         n = x32.shape[0]
         node = np.repeat(self.roots[:, None], n, axis=1)  # (trees, samples)
@@ -337,7 +474,8 @@ class _FastForest:
 class _FastCalibrated:
     """One `sklearn.calibration._CalibratedClassifier` (Pipeline of StandardScalers + SVC, MLP or random
     forest; per-class sigmoid calibrators) predicting without input validation, step for step as
-    scikit-learn computes it (`FastPredictor` says why and what is checked instead)."""
+    scikit-learn computes it (`FastPredictor` says why and what is checked instead). The SVM's vote
+    transform and the final normalisation run in compiled kernels (`_kernels`) when numba is there."""
 
     def __init__(self, cc) -> None:
         from sklearn.ensemble import RandomForestClassifier
@@ -352,21 +490,34 @@ class _FastCalibrated:
         for s in steps[:-1]:
             if type(s) is not StandardScaler:
                 raise _Unsupported(f"pipeline step {type(s).__name__}")
-            self.scalers.append((s.mean_ if s.with_mean else None, s.scale_ if s.with_std else None))
+            # As float64 once: `transform` casts them to X's dtype per call, and X is float64 here
+            # (`FastPredictor._check`).
+            self.scalers.append((np.asarray(s.mean_, dtype=np.float64) if s.with_mean else None,
+                                 np.asarray(s.scale_, dtype=np.float64) if s.with_std else None))
         est = steps[-1]
         self.classes = np.asarray(cc.classes)
         if self.classes.shape[0] <= 2 or len(est.classes_) != self.classes.shape[0]:
             raise _Unsupported("binary or partial-class calibration")
         self.pos_class_indices = LabelEncoder().fit(self.classes).transform(est.classes_)
-        self.calibrators = []
+        # The usual case: the estimator's classes are the calibrated ones in the same order.
+        self.in_order = bool(np.array_equal(self.pos_class_indices, np.arange(self.classes.shape[0])))
         for cal in cc.calibrators:
             if type(cal).__name__ != "_SigmoidCalibration":
                 raise _Unsupported(f"calibrator {type(cal).__name__}")
-            self.calibrators.append((cal.a_, cal.b_))
+        if len(cc.calibrators) != len(self.pos_class_indices):
+            raise _Unsupported("not one calibrator per class")
+        # The sigmoids' slopes and offsets, the k-th that of the k-th response column (float64 as `a_`, `b_`).
+        self.cal_a = np.array([cal.a_ for cal in cc.calibrators], dtype=np.float64)
+        self.cal_b = np.array([cal.b_ for cal in cc.calibrators], dtype=np.float64)
         self.est = est
         if type(est) is SVC:
             if est._sparse or callable(est.kernel) or est._impl not in ("c_svc", "nu_svc"):
                 raise _Unsupported("sparse, precomputed or non-classifier SVM")
+            from sklearn.svm import _libsvm
+            from sklearn.svm._base import LIBSVM_IMPL
+
+            self._libsvm_decision = _libsvm.decision_function  # looked up once, not per window
+            self._svm_type = LIBSVM_IMPL.index(est._impl)
             self.response = self._svc_decision
         elif type(est) is MLPClassifier:
             self.response = self._mlp_proba
@@ -378,17 +529,21 @@ class _FastCalibrated:
 
     def _svc_decision(self, X: np.ndarray) -> np.ndarray:
         # SVC.decision_function: libsvm's dense decision values, then the one-vs-rest vote transform.
-        from sklearn.svm import _libsvm
-        from sklearn.svm._base import LIBSVM_IMPL
-        from sklearn.utils.multiclass import _ovr_decision_function
-
         e = self.est
-        dec = _libsvm.decision_function(
+        dec = self._libsvm_decision(
             np.ascontiguousarray(X, dtype=np.float64), e.support_, e.support_vectors_, e._n_support,
-            e._dual_coef_, e._intercept_, e._probA, e._probB, svm_type=LIBSVM_IMPL.index(e._impl),
+            e._dual_coef_, e._intercept_, e._probA, e._probB, svm_type=self._svm_type,
             kernel=e.kernel, degree=e.degree, cache_size=e.cache_size, coef0=e.coef0, gamma=e._gamma)
         if e.decision_function_shape == "ovr":
-            return _ovr_decision_function(dec < 0, -dec, len(e.classes_))
+            n_classes = len(e.classes_)
+            kernels = _kernels()
+            if kernels is False or dec.dtype != np.float64 or dec.shape[1] != n_classes * (n_classes - 1) // 2:
+                from sklearn.utils.multiclass import _ovr_decision_function
+
+                return _ovr_decision_function(dec < 0, -dec, n_classes)
+            out = np.empty((dec.shape[0], n_classes))
+            kernels.ovr(np.ascontiguousarray(dec), out)
+            return out
         return dec
 
     def _mlp_proba(self, X: np.ndarray) -> np.ndarray:
@@ -398,24 +553,31 @@ class _FastCalibrated:
         return np.vstack([1 - y, y]).T if y.ndim == 1 else y
 
     def predict_proba(self, X: np.ndarray) -> np.ndarray:
-        from scipy.special import expit
-
         Xt = X
-        for mean, scale in self.scalers:  # StandardScaler.transform: on a copy, in place
-            Xt = Xt.copy()
+        for mean, scale in self.scalers:  # StandardScaler.transform: (X − mean) / scale, elementwise
             if mean is not None:
-                Xt -= mean.astype(Xt.dtype)
+                Xt = Xt - mean
             if scale is not None:
-                Xt /= scale.astype(Xt.dtype)
+                Xt = Xt / scale
         predictions = self.response(Xt)
         if predictions.ndim == 1:
             predictions = predictions.reshape(-1, 1)
         n_classes = self.classes.shape[0]
-        proba = np.zeros((X.shape[0], n_classes))
-        for class_idx, this_pred, (a, b) in zip(self.pos_class_indices, predictions.T, self.calibrators):
-            proba[:, class_idx] = expit(-(a * np.ravel(this_pred) + b))
-        denominator = np.sum(proba, axis=1)[:, np.newaxis]
-        uniform_proba = np.full_like(proba, 1 / n_classes)
+        # scikit-learn's loop over (class, response column, calibrator) as one elementwise expression over
+        # the classes, the same float64 operations per element; its zip stops at the shortest: k columns.
+        k = min(predictions.shape[1], self.cal_a.shape[0])
+        calibrated = expit(-(self.cal_a[:k] * predictions[:, :k] + self.cal_b[:k]))
+        if self.in_order and k == n_classes:
+            proba = calibrated  # column j is class j already
+        else:
+            proba = np.zeros((X.shape[0], n_classes))
+            proba[:, self.pos_class_indices[:k]] = calibrated
+        denominator = proba.sum(axis=1)  # np.sum's reduction (its order of additions), without its wrapper
+        kernels = _kernels()
+        if kernels is not False and proba.dtype == np.float64 and proba.flags.c_contiguous:
+            return kernels.normalise(proba, denominator)
+        denominator = denominator[:, np.newaxis]
+        uniform_proba = np.full(proba.shape, 1 / n_classes)
         proba = np.divide(proba, denominator, out=uniform_proba, where=denominator != 0)
         proba[(1.0 < proba) & (proba <= 1.0 + 1e-5)] = 1.0
         return proba
@@ -448,6 +610,7 @@ class FastPredictor:
         from models.classifiers import columns_read
 
         self.columns = columns_read(model)
+        warm_up()
 
     def _check(self, X) -> np.ndarray:
         X = np.asarray(X, dtype=np.float64)

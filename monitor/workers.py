@@ -27,6 +27,7 @@ once, and later calls go to the new process.
 """
 from __future__ import annotations
 
+import logging
 import mmap
 import multiprocessing
 import os
@@ -40,6 +41,8 @@ from typing import Any, Callable
 import numpy as np
 
 from simulator.errors import BearingMonitorError
+
+log = logging.getLogger("bearing_monitor.daemon")
 
 #: Whether arrays go through shared memory (`os.memfd_create` is Linux's; elsewhere they are pickled).
 SHARED_ARRAYS = hasattr(os, "memfd_create")
@@ -123,16 +126,18 @@ def _serve(conns: list, initializer: Callable | None, initargs: tuple) -> None:
         for c in wait(conns):
             try:
                 fn, args, new_buffer = c.recv()
-                if new_buffer:  # the daemon grew (or first made) the slot's buffer: its descriptor follows
-                    fd = recv_handle(c)
-                    try:
-                        buffers[c] = mmap.mmap(fd, new_buffer)  # the old one goes with its last view
-                    finally:
-                        os.close(fd)
             except (EOFError, OSError):  # the daemon is gone (or dropped this pipe)
                 conns.remove(c)
                 buffers.pop(c, None)
                 continue
+            if new_buffer:  # the daemon grew (or first made) the slot's buffer: its descriptor follows
+                # Not caught: a process that cannot map its buffer ends, and the pool replaces it (a
+                # pipe left without its buffer would fail every later window).
+                fd = recv_handle(c)
+                try:
+                    buffers[c] = mmap.mmap(fd, new_buffer)  # the old one goes with its last view
+                finally:
+                    os.close(fd)
             try:
                 args = tuple(a.view(buffers[c]) if isinstance(a, _SharedArray) else a for a in args)
                 answer = ("ok", fn(*args))
@@ -214,6 +219,7 @@ class WorkerPool:
         self._initializer, self._initargs, self._start_timeout_s = initializer, initargs, start_timeout_s
         self._on_restart = on_restart
         self._call_timeout_s = call_timeout_s
+        self._share = SHARED_ARRAYS  # off for good if this system refuses a memfd (then arrays are pickled)
         self._slot_of = [(i % processes, i // processes) for i in range(slots)]  # slot → (process, its pipe)
         self._n_slots = [sum(1 for p, _ in self._slot_of if p == k) for k in range(processes)]
         self._locks = [threading.Lock() for _ in range(processes)]
@@ -247,22 +253,23 @@ class WorkerPool:
         if not proc.process.is_alive():  # died while idle (or its replacement failed): no window lost to it
             self._replace(k, proc)
             proc = self._procs[k]
+        old = buffer = proc.buffers[j]
+        if self._share:
+            try:
+                args, buffer = _share_arrays(args, old)
+            except OSError as exc:  # memfd_create or mmap refused (a seccomp filter, out of descriptors)
+                self._share = False
+                log.warning("no shared memory for the analysis windows (%s): pickling them instead", exc)
         try:
             conn = proc.conns[j]
-            if SHARED_ARRAYS:
-                old = proc.buffers[j]
-                args, buffer = _share_arrays(args, old)
-                if buffer is not old:
-                    proc.buffers[j] = buffer
-                    try:
-                        conn.send((fn, args, buffer.nbytes))
-                        send_handle(conn, buffer.fd, proc.process.pid)
-                    finally:
-                        buffer.close_fd()
-                else:
-                    conn.send((fn, args, 0))
-            else:
-                conn.send((fn, args, 0))
+            grown = buffer is not old  # a new (first or larger) buffer: its descriptor goes after the call
+            conn.send((fn, args, buffer.nbytes if grown else 0))
+            if grown:
+                proc.buffers[j] = buffer
+                try:
+                    send_handle(conn, buffer.fd, proc.process.pid)
+                finally:
+                    buffer.close_fd()
             if self._call_timeout_s is not None and not conn.poll(self._call_timeout_s):
                 self._replace(k, proc)
                 raise WorkerLost(f"the analysis process took more than {self._call_timeout_s:g} s over this "

@@ -85,6 +85,27 @@ def test_an_analysis_that_writes_into_its_window_is_told_so():
         pool.close()
 
 
+@pytest.mark.skipif(not workers.SHARED_ARRAYS, reason="no os.memfd_create here: arrays are pickled")
+def test_a_system_that_refuses_shared_memory_gets_pickled_arrays(monkeypatch, caplog):
+    """memfd_create refused (a seccomp filter, no descriptors left): said once, and the calls go on
+    pickled. Before, the OSError read as a dead worker: a process replaced on every window."""
+    def refuse(*args):
+        raise PermissionError(1, "Operation not permitted")
+
+    monkeypatch.setattr(os, "memfd_create", refuse)
+    restarts = []
+    pool = WorkerPool(1, 1, on_restart=restarts.append)
+    try:
+        a = np.arange(50_000.0)
+        for _ in range(3):
+            ((copy, origin, _),) = pool.run(0, where_from, a)
+            assert origin != "mmap" and np.array_equal(copy, a)
+        assert restarts == []
+        assert sum("no shared memory" in r.getMessage() for r in caplog.records) == 1
+    finally:
+        pool.close()
+
+
 def test_without_shared_memory_arrays_are_pickled(monkeypatch):
     monkeypatch.setattr(workers, "SHARED_ARRAYS", False)
     pool = WorkerPool(1, 1)

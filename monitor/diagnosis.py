@@ -257,22 +257,27 @@ def explain_families(matches: dict[str, FamilyMatch], shaft_hz: float, resolutio
         own = m.harmonics[0].snr
         rivals = [structure[k] for k, snr in gate.items() if k != fault and snr > own]
         explained: list[str] = []
-
-        def free(ln: Line) -> bool:
-            hit = any(np.any(np.abs(r - ln.found_hz) <= explain_tol) for r in rivals)
-            if hit:
-                explained.append(ln.name)
-            return not hit
-
-        if rivals and not free(m.harmonics[0]):
-            harmonics, sidebands = (), ()
-        else:
-            harmonics = m.harmonics[:1] + tuple(ln for ln in m.harmonics[1:] if free(ln))
-            sidebands = tuple(ln for ln in m.sidebands if free(ln))
+        harmonics, sidebands = m.harmonics, m.sidebands
+        if rivals:
+            # All the family's lines against all rival structure lines in one broadcast comparison (the
+            # same float64 differences as one ``np.abs(r - found_hz)`` per line and rival, ~5 µs each).
+            lines = m.harmonics + m.sidebands
+            found = np.array([ln.found_hz for ln in lines])
+            hit = (np.abs(np.concatenate(rivals)[:, None] - found) <= explain_tol).any(axis=0).tolist()
+            if hit[0]:  # the fundamental is explained away: the family is dropped
+                harmonics, sidebands, explained = (), (), [m.harmonics[0].name]
+            else:
+                nh = len(m.harmonics)
+                harmonics = tuple(ln for ln, h in zip(m.harmonics, hit) if not h)
+                sidebands = tuple(ln for ln, h in zip(m.sidebands, hit[nh:]) if not h)
+                explained = [ln.name for ln, h in zip(lines, hit) if h]
         gated = bool(harmonics) and harmonics[0].snr >= cfg.gate_snr
-        e_db = _excess(harmonics, line_db) + cfg.sideband_weight * _excess(sidebands, line_db)
-        if not gated:
-            e_db = min(e_db, _excess(harmonics[:1], line_db))  # only the (weak) fundamental counts
+        if gated:
+            e_db = _excess(harmonics, line_db) + cfg.sideband_weight * _excess(sidebands, line_db)
+        else:
+            # Only the (weak) fundamental counts. (This was min(the full sum, the fundamental's term): the
+            # full sum starts with that term and adds terms ≥ 0, so the minimum is always that term.)
+            e_db = _excess(harmonics[:1], line_db)
         out[fault] = FamilyEvidence(FamilyMatch(m.name, m.expected_hz, harmonics, sidebands), tuple(explained),
                                     gated, float(e_db))
     return out

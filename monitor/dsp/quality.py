@@ -6,6 +6,7 @@ never diagnosed as a bearing fault.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -44,10 +45,18 @@ def check_signal(
     n = x.size
     if n == 0:
         return SignalCheck("empty", "the record holds no samples")
-    if not np.all(np.isfinite(x)):
+    if x.dtype.kind == "f":
+        # Every sample is finite iff both extremes are: min and max propagate NaN, and an inf sample is an
+        # extreme. Saves the pass of np.isfinite over the record (~6 µs at 25.6 kHz).
+        lo, hi = float(x.min()), float(x.max())
+        finite = math.isfinite(lo) and math.isfinite(hi)
+    else:  # integers, complex, object: the elementwise test (and its errors), as before
+        finite = bool(np.all(np.isfinite(x)))
+    if not finite:
         bad = int(n - np.count_nonzero(np.isfinite(x)))
         return SignalCheck("nonfinite", f"{bad} of {n} samples are NaN or inf")
-    lo, hi = float(x.min()), float(x.max())
+    if x.dtype.kind != "f":
+        lo, hi = float(x.min()), float(x.max())
     span = hi - lo
     if span == 0.0 or span <= 1e-12 * max(abs(lo), abs(hi)):
         return SignalCheck("flat", f"flat signal: every sample is {lo:g} (dead or disconnected sensor)", 1.0)

@@ -430,16 +430,20 @@ def calibration_table(confidence: Sequence[float], correct: Sequence[bool], *, b
 
 def recording_verdicts(proba: np.ndarray, classes: Sequence[str], recordings: np.ndarray) -> dict[str, dict]:
     """Per recording: the class of the largest mean log-probability over its windows, and the mean probabilities."""
+    # Called on every live window (`monitor.fusion.ClassifierAssessor`), so written without numpy's
+    # Python-level wrappers: np.minimum/np.maximum are what np.clip computes, sum / count what np.mean
+    # computes, .tolist() the floats float() gives — the same numbers (tests/models/test_training_exact.py).
     out = {}
-    logp = np.log(np.clip(proba, 1e-6, 1.0))
+    logp = np.log(np.minimum(np.maximum(proba, 1e-6), 1.0))
     for name in dict.fromkeys(recordings):  # first-seen order
         m = recordings == name
-        mean_logp = logp[m].mean(axis=0)
+        k = int(np.count_nonzero(m))
+        mean_logp = logp[m].sum(axis=0) / k
         p = np.exp(mean_logp - mean_logp.max())
         p /= p.sum()
-        out[str(name)] = {"predicted": str(classes[int(np.argmax(mean_logp))]),
-                          "probabilities": {str(c): float(v) for c, v in zip(classes, p)},
-                          "windows": int(m.sum())}
+        out[str(name)] = {"predicted": str(classes[int(mean_logp.argmax())]),
+                          "probabilities": {str(c): v for c, v in zip(classes, p.tolist())},
+                          "windows": k}
     return out
 
 

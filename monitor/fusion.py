@@ -152,7 +152,10 @@ class ClassifierAssessor:
         classes = [str(c) for c in self.model.classes_]
         members = self.model.member_proba(X) if hasattr(self.model, "member_proba") else None
         # The ensemble's probabilities are the mean of its members' (computed once: the forest dominates).
-        proba = np.mean(list(members.values()), axis=0) if members else self.model.predict_proba(X)
+        # Means here are written as sum / count: what np.mean computes (the members added one after the
+        # other, a window mean by the reduction np.mean uses, then one division), without its ~4 µs wrapper
+        # per call (tests/monitor/test_fusion_exact.py).
+        proba = sum(members.values()) / len(members) if members else self.model.predict_proba(X)
         v = recording_verdicts(proba, classes, np.array(["record"] * X.shape[0]))["record"]
         p = v["probabilities"]
         floor = math.exp(-MAX_NATS)
@@ -160,7 +163,8 @@ class ClassifierAssessor:
         scores = {}
         for fault in FAULTS:
             if fault in p:
-                scores[fault] = float(np.clip(math.log(max(p[fault], floor) / p_h), -MAX_NATS, MAX_NATS))
+                # min/max, not np.clip: the same float (NaN too), without numpy's ~2.5 µs per scalar call
+                scores[fault] = float(min(max(math.log(max(p[fault], floor) / p_h), -MAX_NATS), MAX_NATS))
         # Explaining away across parts, as the envelope assessor does within itself: FTF (cage) lines are
         # also the cage-rate modulation of race and ball faults. When the classifier sees such a fault, it
         # says cage is less likely than healthy by the envelope's own cap (detect_db / db_per_nat).
@@ -169,7 +173,7 @@ class ClassifierAssessor:
         notes.update(applicable=True, windows=int(X.shape[0]), probabilities=dict(p),
                      predicted=v["predicted"])
         if members:
-            notes["members"] = {kind: {c: round(float(x), 4) for c, x in zip(classes, pm.mean(axis=0))}
+            notes["members"] = {kind: {c: round(x, 4) for c, x in zip(classes, (pm.sum(axis=0) / len(pm)).tolist())}
                                 for kind, pm in members.items()}
         return Assessment(assessor=self.name, version=self.version, scores=scores, notes=notes)
 

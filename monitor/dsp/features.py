@@ -112,7 +112,18 @@ def group_names(group: str) -> tuple[str, ...]:
 
 def feature_names() -> tuple[str, ...]:
     """Names of the features in vector order (for `FEATURE_VERSION`)."""
-    return tuple(n for g in FEATURE_GROUPS for n in group_names(g))
+    return _FEATURE_NAMES
+
+
+# The names follow from the module's constants alone: built once at import instead of per window (~7 µs).
+_FEATURE_NAMES = tuple(n for g in FEATURE_GROUPS for n in group_names(g))
+#: Each group's slice of the vector, for `extract_features` to fill.
+_GROUP_SLICES: dict[str, slice] = {}
+_start = 0
+for _g in FEATURE_GROUPS:
+    _GROUP_SLICES[_g] = slice(_start, _start + len(group_names(_g)))
+    _start = _GROUP_SLICES[_g].stop
+del _start, _g
 
 
 def groups_of(names) -> tuple[str, ...]:
@@ -204,10 +215,13 @@ def time_features(x: np.ndarray) -> np.ndarray:
 
 def _central_moments(x: np.ndarray) -> tuple[float, float, float]:
     """Biased 2nd, 3rd and 4th central moments of ``x`` (what ``scipy.stats.kurtosis(bias=True)`` and
-    ``skew`` divide): the same sums, without scipy.stats' per-call argument handling (~0.3 ms a call)."""
-    d = x - x.mean()
+    ``skew`` divide): the same sums, without scipy.stats' per-call argument handling (~0.3 ms a call).
+    Means as sum / size: what ndarray.mean computes (the same pairwise sum, one division), without its
+    Python wrapper (~1.5 µs a call, four a call here)."""
+    n = x.size
+    d = x - x.sum() / n
     d2 = d * d
-    return float(d2.mean()), float((d2 * d).mean()), float((d2 * d2).mean())
+    return float(d2.sum() / n), float((d2 * d).sum() / n), float((d2 * d2).sum() / n)
 
 
 def pearson_kurtosis(x: np.ndarray) -> float:
@@ -316,9 +330,12 @@ def extract_features(x: np.ndarray, fs: float, geometry: BearingGeometry, shaft_
     for g, v in values.items():
         if not np.all(np.isfinite(v)):
             raise InputError(f"{g} features are not finite (degenerate window)")
-    values = np.concatenate([values[g] if g in values else np.full(len(group_names(g)), np.nan)
-                             for g in FEATURE_GROUPS])
-    return FeatureVector(values=values, names=feature_names(), groups=tuple(g for g in FEATURE_GROUPS if g in groups))
+    # NaN where a group was not computed; the computed groups copied into their slices (the same floats
+    # as concatenating the groups, without building a NaN array per group left out).
+    vec = np.full(len(_FEATURE_NAMES), np.nan)
+    for g, v in values.items():
+        vec[_GROUP_SLICES[g]] = v
+    return FeatureVector(values=vec, names=_FEATURE_NAMES, groups=tuple(g for g in FEATURE_GROUPS if g in groups))
 
 
 def _envelope_features(spec: np.ndarray, n: int, fa: float, freqs, shaft_hz: float) -> np.ndarray:
@@ -352,7 +369,11 @@ def _envelope_features(spec: np.ndarray, n: int, fa: float, freqs, shaft_hz: flo
         env += [_snr_db(ln.snr) for ln in m.harmonics]
         if sb is not None:
             h1_sb = [ln for ln in m.sidebands if ln.name.startswith(f"{fam}*1")]
-            env.append(float(np.mean([_snr_db(ln.snr) for ln in h1_sb])))
+            # sum/len, not np.mean (~4 µs a call): np.mean adds the ≤ 7 values of a short list one after
+            # the other and divides by the count, so the same float (tests/monitor/dsp/test_features_exact.py).
+            # No sideband in range (not reachable: f_top guards) is NaN, as np.mean of none is.
+            db = [_snr_db(ln.snr) for ln in h1_sb]
+            env.append(sum(db) / len(db) if db else math.nan)
         mods[fam] = m.harmonics[0].amplitude / dc
     env += [math.log10(max(mods[f], 1e-12)) for f in MOD_INDEX_FAMILIES]
     # Peakiness of the envelope spectrum as a whole: many strong lines of any family raise it.

@@ -92,8 +92,34 @@ def floor_curve(amplitude: np.ndarray, block_bins: int) -> np.ndarray:
     # Sorting the short rows is ~7x faster than np.median's partition-based path for this shape.
     srt = np.sort(a[: nb * b].reshape(nb, b), axis=1)
     med = 0.5 * (srt[:, (b - 1) // 2] + srt[:, b // 2])
-    centres = (np.arange(nb) + 0.5) * b - 0.5
-    return np.interp(np.arange(a.size, dtype=float), centres, med)
+    if not np.isfinite(med).all():  # NaN/inf medians: np.interp's own special cases decide
+        centres = (np.arange(nb) + 0.5) * b - 0.5
+        return np.interp(np.arange(a.size, dtype=float), centres, med)
+    return _interp_block_centres(med, b, a.size)
+
+
+def _interp_block_centres(med: np.ndarray, b: int, size: int) -> np.ndarray:
+    """``np.interp(arange(size), centres, med)`` for the block centres c_j = j·b + (b − 1)/2 of
+    `floor_curve`, bit for bit, ~4x faster (np.interp binary-searches every one of the ``size`` points).
+
+    The same arithmetic as np.interp's: the value ``med[0]`` left of c_0 and ``med[-1]`` from the last
+    centre on; in between, for c_j ≤ x < c_{j+1}, ``med[j]`` at x = c_j, else ``slope_j·(x − c_j) + med[j]``
+    with ``slope_j = (med[j+1] − med[j]) / (c_{j+1} − c_j)``. The centres are uniform, so x − c_j takes the
+    same b values in every block, all exact (small half-integers), as is c_{j+1} − c_j = b. Finite
+    ``med`` only (np.interp retries NaN results another way).
+    """
+    out = np.empty(size)
+    s = b // 2  # the first integer ≥ c_0
+    stop = s + (med.size - 1) * b  # the first integer ≥ the last centre
+    out[:s] = med[0]
+    slope = (med[1:] - med[:-1]) / float(b)
+    seg = out[s:stop].reshape(med.size - 1, b)
+    np.multiply(slope[:, None], np.arange(s, s + b) - 0.5 * (b - 1), out=seg)
+    seg += med[:-1, None]
+    if b % 2:  # odd blocks: x = c_j falls on a sample, where np.interp takes med[j] itself
+        seg[:, 0] = med[:-1]
+    out[stop:] = med[-1]
+    return out
 
 
 def local_floor(freqs_hz: np.ndarray, amplitude: np.ndarray, f_hz: float, half_width_hz: float,
@@ -197,8 +223,28 @@ def match_family(
                                    sideband_hz=sideband_hz, sideband_name=sideband_name,
                                    resolution_hz=resolution_hz, floor=floor)
     names = _line_names(name, sideband_name, int(harmonics))
-    lines = [Line(names[int(r[5])], r[0], r[1], r[2], r[3], r[4]) for r in out[:n].tolist()]
+    lines = [_new_line(names[int(r[5])], r[0], r[1], r[2], r[3], r[4]) for r in out[:n].tolist()]
     return FamilyMatch(name, float(f0_hz), tuple(lines[:nh]), tuple(lines[nh:]))
+
+
+def _new_line(name: str, expected_hz: float, found_hz: float, amplitude: float, floor: float, snr: float) -> Line:
+    """``Line(name, expected_hz, found_hz, amplitude, floor, snr)``, built without the frozen dataclass's
+    ``__init__``, which stores each field by a separate ``object.__setattr__`` (~0.75 µs a line against
+    ~0.25; a window's envelope features and diagnosis build ~60 lines). The same instance: a frozen
+    dataclass without ``__post_init__`` or slots keeps exactly its fields in ``__dict__``
+    (tests/monitor/dsp/test_peaks_exact.py checks both and the equality with ``Line(...)``)."""
+    ln = _object_new(Line)
+    d = ln.__dict__
+    d["name"] = name
+    d["expected_hz"] = expected_hz
+    d["found_hz"] = found_hz
+    d["amplitude"] = amplitude
+    d["floor"] = floor
+    d["snr"] = snr
+    return ln
+
+
+_object_new = object.__new__
 
 
 @functools.lru_cache(maxsize=256)
@@ -500,17 +546,20 @@ def refine_frequency(
             for k in h
         ])
     else:
-        floors = floor[np.clip(np.rint(h * f0_hz / step).astype(int), 0, floor.size - 1)]
+        # Index clipping as np.minimum(np.maximum(...)): what np.clip computes, without its ~2 µs wrapper.
+        floors = floor[np.minimum(np.maximum(np.rint(h * f0_hz / step).astype(int), 0), floor.size - 1)]
     floors = np.where(np.isfinite(floors) & (floors > 0), floors, np.nan)
     pos = np.rint(np.outer(scales, h) * f0_hz / step).astype(int)
-    pos = np.clip(pos, 0, amplitude.size - 1)
+    pos = np.minimum(np.maximum(pos, 0), amplitude.size - 1)
     # A running max over ±1 bin makes the comb insensitive to where between bins a line falls; taken at
     # the comb's positions only (wrapping at the ends as np.roll would), not over the whole spectrum.
     a = np.asarray(amplitude)
     amp3 = np.maximum(np.maximum(a[pos], a.take(pos - 1, mode="wrap")), a.take(pos + 1, mode="wrap"))
     with np.errstate(divide="ignore", invalid="ignore"):
         ratio = amp3 / floors[None, :]
-        score = np.nansum(np.log(np.maximum(ratio, 1e-12)), axis=1)
+        # np.nansum is this: NaN terms (no floor) replaced by 0, then the same sum.
+        terms = np.log(np.maximum(ratio, 1e-12))
+        score = np.where(np.isnan(terms), 0.0, terms).sum(axis=1)
     # The ±1-bin max makes the score flat over a small plateau of scales: take its centre, not its edge.
     top = np.flatnonzero(score >= score.max() - 1e-9)
     best = int(top[top.size // 2])

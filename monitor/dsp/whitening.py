@@ -86,7 +86,6 @@ def remove_shaft_harmonics_rfft(
     if not (np.isfinite(shaft_hz) and shaft_hz > 0):
         raise InputError(f"shaft speed must be positive, got {shaft_hz!r} Hz")
     out = spectrum.copy()
-    mag = np.abs(spectrum)
     df = fs / n
     top = (n - 1) // 2
     orders = int((0.5 * fs - (half_width_bins + 1) * df) // shaft_hz)
@@ -95,17 +94,21 @@ def remove_shaft_harmonics_rfft(
     if orders < 1:
         return out
     centres = np.rint(np.arange(1, orders + 1) * shaft_hz / df).astype(int)
+    # Index arrays are clipped with np.minimum(np.maximum(...)), what np.clip computes for integers,
+    # without its ~2 µs wrapper (two or three a call).
     offsets = np.arange(-half_width_bins, half_width_bins + 1)
     idx = centres[:, None] + offsets[None, :]
     if floor is None:
         ring = np.concatenate([np.arange(-floor_bins, -half_width_bins), np.arange(half_width_bins + 1, floor_bins + 1)])
-        ridx = np.clip(centres[:, None] + ring[None, :], 1, top)
-        level = np.median(mag[ridx], axis=1)
+        ridx = np.minimum(np.maximum(centres[:, None] + ring[None, :], 1), top)
+        level = np.median(np.abs(spectrum[ridx]), axis=1)
     else:
-        level = np.asarray(floor)[np.clip(centres, 0, top)]
+        level = np.asarray(floor)[np.minimum(np.maximum(centres, 0), top)]
     valid = (idx >= 1) & (idx <= top)
-    idx = np.clip(idx, 1, top)
-    m = mag[idx]
+    idx = np.minimum(np.maximum(idx, 1), top)
+    # |X| of the bins read only, not of the whole spectrum (~20 µs at 12 801 bins): np.abs of an element
+    # does not depend on the array it sits in (checked for numpy's SIMD loop, test_whitening_exact.py).
+    m = np.abs(spectrum[idx])
     edit = valid & (m > threshold * level[:, None])
     with np.errstate(invalid="ignore", divide="ignore"):
         scale = np.where(edit, level[:, None] / np.maximum(m, np.finfo(float).tiny), 1.0)

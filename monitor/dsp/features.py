@@ -297,7 +297,10 @@ def extract_features(x: np.ndarray, fs: float, geometry: BearingGeometry, shaft_
     x = np.asarray(x, dtype=float)
     if x.ndim != 1:
         raise InputError(f"expected a 1-D window, got shape {x.shape}")
-    if not np.all(np.isfinite(x)):
+    # A float window is finite iff its extremes are (NaN propagates through min/max, inf is an extreme);
+    # the extremes also give the flat-window check below (np.ptp is max − min): two reductions, not three.
+    lo, hi = (float(x.min()), float(x.max())) if x.size else (0.0, 0.0)  # empty: "too short" below
+    if not (math.isfinite(lo) and math.isfinite(hi)):
         raise InputError("window holds NaN or inf samples")
     if not (math.isfinite(fs) and fs > 0):
         raise InputError(f"sample rate must be positive and finite, got {fs!r}")
@@ -316,7 +319,7 @@ def extract_features(x: np.ndarray, fs: float, geometry: BearingGeometry, shaft_
     values = {}
     if "time" in groups:
         values["time"] = time_features(y)
-    elif float(np.ptp(x)) <= 0.0:  # the flat-window check of time_features, which did not run
+    elif hi - lo <= 0.0:  # the flat-window check of time_features, which did not run
         raise InputError("flat window: zero variance, no features can be computed")
     if "envelope" in groups:
         values["envelope"] = _envelope_features(spec, n, fa, freqs, shaft_hz)

@@ -35,3 +35,19 @@ def test_names_and_vector_layout():
     for grp, fv in parts.items():
         assert fv.values.dtype == np.float64 and np.array_equal(fv.values, expected[grp], equal_nan=True)
         assert fv.names == full.names and fv.groups == (grp,)
+
+
+def test_window_checks_from_the_extremes():
+    # Finite and flat checks read min/max: the same errors as np.isfinite / np.ptp gave.
+    import pytest
+
+    from simulator.errors import InputError
+
+    g = lookup_bearing("6205")
+    cases = [("too short", np.array([])), ("NaN or inf", np.full(12000, np.nan)),
+             ("NaN or inf", np.r_[np.zeros(11999), np.inf]), ("NaN or inf", np.r_[np.zeros(100), -np.inf, np.ones(11899)]),
+             ("flat window", np.full(12000, 3.0))]
+    for msg, x in cases:
+        for groups in (("envelope",), ("time",), F.FEATURE_GROUPS):
+            with pytest.raises(InputError, match=msg):
+                F.extract_features(x, 12000.0, g, 29.5, groups=groups)

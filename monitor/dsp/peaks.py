@@ -223,28 +223,8 @@ def match_family(
                                    sideband_hz=sideband_hz, sideband_name=sideband_name,
                                    resolution_hz=resolution_hz, floor=floor)
     names = _line_names(name, sideband_name, int(harmonics))
-    lines = [_new_line(names[int(r[5])], r[0], r[1], r[2], r[3], r[4]) for r in out[:n].tolist()]
+    lines = [Line(names[int(r[5])], r[0], r[1], r[2], r[3], r[4]) for r in out[:n].tolist()]
     return FamilyMatch(name, float(f0_hz), tuple(lines[:nh]), tuple(lines[nh:]))
-
-
-def _new_line(name: str, expected_hz: float, found_hz: float, amplitude: float, floor: float, snr: float) -> Line:
-    """``Line(name, expected_hz, found_hz, amplitude, floor, snr)``, built without the frozen dataclass's
-    ``__init__``, which stores each field by a separate ``object.__setattr__`` (~0.75 µs a line against
-    ~0.25; a window's envelope features and diagnosis build ~60 lines). The same instance: a frozen
-    dataclass without ``__post_init__`` or slots keeps exactly its fields in ``__dict__``
-    (tests/monitor/dsp/test_peaks_exact.py checks both and the equality with ``Line(...)``)."""
-    ln = _object_new(Line)
-    d = ln.__dict__
-    d["name"] = name
-    d["expected_hz"] = expected_hz
-    d["found_hz"] = found_hz
-    d["amplitude"] = amplitude
-    d["floor"] = floor
-    d["snr"] = snr
-    return ln
-
-
-_object_new = object.__new__
 
 
 @functools.lru_cache(maxsize=256)

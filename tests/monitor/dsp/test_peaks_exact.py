@@ -1,5 +1,4 @@
-"""floor_curve, refine_frequency and the Line fast path are bit-identical to their previous numpy forms."""
-import dataclasses
+"""floor_curve and refine_frequency are bit-identical to their previous numpy forms."""
 import math
 
 import numpy as np
@@ -86,14 +85,3 @@ def test_refine_frequency_matches_previous_form():
         if i % 8 == 1:
             fl = fl.copy(); fl[::7] = 0.0
         assert P.refine_frequency(f, amp, f0, floor=fl) == _refine_previous(f, amp, f0, floor=fl)
-
-
-def test_new_line_is_a_line():
-    # The fast constructor relies on a plain frozen dataclass: exactly these fields, no __post_init__, no slots.
-    assert [f.name for f in dataclasses.fields(P.Line)] == ["name", "expected_hz", "found_hz", "amplitude", "floor", "snr"]
-    assert not hasattr(P.Line, "__post_init__") and not hasattr(P.Line, "__slots__")
-    a, b = P._new_line("bpfo*1", 1.0, 2.0, 3.0, 4.0, 5.0), P.Line("bpfo*1", 1.0, 2.0, 3.0, 4.0, 5.0)
-    assert type(a) is P.Line and a == b and hash(a) == hash(b) and vars(a) == vars(b) and repr(a) == repr(b)
-    assert dataclasses.asdict(a) == dataclasses.asdict(b) and a.snr_db == b.snr_db
-    with pytest.raises(dataclasses.FrozenInstanceError):
-        a.snr = 1.0

@@ -28,6 +28,7 @@ import numpy as np
 from scipy.special import expit
 
 from monitor.dsp.features import FEATURE_VERSION
+from monitor.dsp.jit import LazyKernel
 from simulator.errors import InputError
 
 CARD_FORMAT = "bearing-monitor.classifier-card"
@@ -283,33 +284,11 @@ class _Unsupported(Exception):
     """A model structure `FastPredictor` does not reproduce: the scikit-learn path stays in use."""
 
 
-_KERNELS = None
-
-
-def _kernels():
-    """The compiled kernels of `FastPredictor` (`_compile_kernels`; attributes ``forest``, ``ovr``,
-    ``normalise``), or False if numba cannot compile them (e.g. a read-only install with no writable cache
-    directory): the callers then take their numpy forms, which give the same numbers, only slower.
-
-    Each kernel does the operations of the numpy/scikit-learn code it replaces, in the same order, in
-    float64 without fast-math (no reassociation, no fused multiply-add): bit for bit the same results
-    (tests/models/test_fast_predictor_kernels.py). For one window they remove the per-element Python and
-    numpy call overhead: ~240 µs → ~70 µs for the shipped ensemble's three members."""
-    global _KERNELS
-    if _KERNELS is None:
-        try:
-            _KERNELS = _compile_kernels()
-        except Exception:
-            _KERNELS = False
-    return _KERNELS
-
-
 def warm_up() -> None:
     """Load (or compile, cached on disk) the kernels now, with the argument types of the live calls, so that
     the first window does not pay it (~0.5 s from the cache, ~2 s to compile). `FastPredictor` calls it:
     loading the shipped classifier (`monitor.pipeline.warm_up`) warms them."""
-    global _KERNELS
-    kernels = _kernels()
+    kernels = _KERNELS.get()
     if kernels is False:
         return
     i = np.zeros(1, dtype=np.intp)
@@ -319,7 +298,7 @@ def warm_up() -> None:
         kernels.ovr(np.zeros((1, 3)), np.empty((1, 3)))
         kernels.normalise(np.ones((1, 3)), np.full(1, 3.0))
     except Exception:  # numba compiles on the first call: if it cannot here, the numpy forms
-        _KERNELS = False
+        _KERNELS.value = False
 
 
 def _compile_kernels():
@@ -401,6 +380,15 @@ def _compile_kernels():
     return types.SimpleNamespace(forest=forest, ovr=ovr, normalise=normalise)
 
 
+# The compiled kernels of `FastPredictor` (attributes ``forest``, ``ovr``, ``normalise``), or False if numba
+# cannot compile them (`monitor.dsp.jit`): the callers then take their numpy forms, which give the same
+# numbers, only slower. Each kernel does the operations of the numpy/scikit-learn code it replaces, in the
+# same order, in float64 without fast-math (no reassociation, no fused multiply-add): bit for bit the same
+# results (tests/models/test_fast_predictor_kernels.py); for one window ~240 µs → ~70 µs for the shipped
+# ensemble's three members.
+_KERNELS = LazyKernel(_compile_kernels)
+
+
 class _FastForest:
     """A single-output random forest's ``predict_proba`` with all trees walked in one call (no joblib).
 
@@ -411,7 +399,7 @@ class _FastForest:
     number of trees. Non-finite inputs never get here (`FastPredictor` rejects them first), so the NaN
     branch of ``apply`` (``missing_go_to_left``) is not needed.
 
-    The walk runs in the compiled ``forest`` kernel (`_kernels`; ~45 µs → ~5 µs for 100 trees and one
+    The walk runs in the compiled ``forest`` kernel (`_KERNELS`; ~45 µs → ~5 µs for 100 trees and one
     window): the same float32 cast, float64 comparisons and sequential sum. `_predict_proba_numpy`, all
     trees a level at a time by fancy indexing, is the form without numba.
     """
@@ -447,7 +435,7 @@ class _FastForest:
     def predict_proba(self, X: np.ndarray) -> np.ndarray:
         if X.shape[1] != self.n_features:
             raise ValueError(f"X has {X.shape[1]} features, the forest expects {self.n_features}")
-        kernels = _kernels()
+        kernels = _KERNELS.get()
         if kernels is False:
             return self._predict_proba_numpy(X)
         x32 = np.ascontiguousarray(X, dtype=np.float32)
@@ -475,7 +463,7 @@ class _FastCalibrated:
     """One `sklearn.calibration._CalibratedClassifier` (Pipeline of StandardScalers + SVC, MLP or random
     forest; per-class sigmoid calibrators) predicting without input validation, step for step as
     scikit-learn computes it (`FastPredictor` says why and what is checked instead). The SVM's vote
-    transform and the final normalisation run in compiled kernels (`_kernels`) when numba is there."""
+    transform and the final normalisation run in compiled kernels (`_KERNELS`) when numba is there."""
 
     def __init__(self, cc) -> None:
         from sklearn.ensemble import RandomForestClassifier
@@ -536,7 +524,7 @@ class _FastCalibrated:
             kernel=e.kernel, degree=e.degree, cache_size=e.cache_size, coef0=e.coef0, gamma=e._gamma)
         if e.decision_function_shape == "ovr":
             n_classes = len(e.classes_)
-            kernels = _kernels()
+            kernels = _KERNELS.get()
             if kernels is False or dec.dtype != np.float64 or dec.shape[1] != n_classes * (n_classes - 1) // 2:
                 from sklearn.utils.multiclass import _ovr_decision_function
 
@@ -573,7 +561,7 @@ class _FastCalibrated:
             proba = np.zeros((X.shape[0], n_classes))
             proba[:, self.pos_class_indices[:k]] = calibrated
         denominator = proba.sum(axis=1)  # np.sum's reduction (its order of additions), without its wrapper
-        kernels = _kernels()
+        kernels = _KERNELS.get()
         if kernels is not False and proba.dtype == np.float64 and proba.flags.c_contiguous:
             return kernels.normalise(proba, denominator)
         denominator = denominator[:, np.newaxis]

@@ -22,6 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import fft as sfft
 
+from monitor.dsp.jit import LazyKernel
 from simulator.errors import InputError
 
 
@@ -71,24 +72,14 @@ def _spectral_kurtosis_numpy(c: np.ndarray, rows: int) -> np.ndarray:
         return np.einsum("ij,ij->i", p, p, dtype=np.float64) / p.shape[1] / (mean_p * mean_p) - 2.0
 
 
-_SK_KERNEL = None
-
-
 def _spectral_kurtosis(c: np.ndarray, rows: int) -> np.ndarray:
     """`_spectral_kurtosis_numpy` in one pass over c (numba; the numpy form makes 5 passes and 3 temporaries,
     ~3x slower). The same float32 |c|² and float64 moments; only the order of the float64 sums differs
     (sequential instead of pairwise): ~1e-13 relative (tested against the numpy form)."""
-    global _SK_KERNEL
-    if _SK_KERNEL is None:
-        try:
-            _SK_KERNEL = _compile_sk_kernel()
-        # numba is a dependency, but a read-only install with no writable cache directory makes njit(cache=
-        # True) raise RuntimeError: the numpy form gives the same numbers (to ~1e-13), only slower.
-        except Exception:
-            _SK_KERNEL = False
-    if _SK_KERNEL is False:
+    kernel = _SK_KERNEL.get()
+    if kernel is False:  # numba unavailable (`monitor.dsp.jit`): the same numbers to ~1e-13, slower
         return _spectral_kurtosis_numpy(c, rows)
-    return _SK_KERNEL(c, rows)
+    return kernel(c, rows)
 
 
 def warm_up() -> None:
@@ -117,6 +108,9 @@ def _compile_sk_kernel():
         return out
 
     return kernel
+
+
+_SK_KERNEL = LazyKernel(_compile_sk_kernel)
 
 
 def tree_levels(max_level: int) -> list[tuple[float, int]]:

@@ -20,6 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from monitor.dsp.jit import LazyKernel
 from simulator.errors import InputError
 
 
@@ -207,7 +208,7 @@ def match_family(
     """
     if not ((math.isfinite(f0_hz) if type(f0_hz) is float else np.isfinite(f0_hz)) and f0_hz > 0):
         raise InputError(f"expected frequency must be positive, got {f0_hz!r}")
-    kernel = _FAMILY_KERNEL if _FAMILY_KERNEL is not None else _family_kernel()
+    kernel = _FAMILY_KERNEL.get()
     args = _kernel_args(kernel, freqs_hz, amplitude, f0_hz, harmonics, tolerance, sideband_hz, resolution_hz, floor)
     if args is None or type(name) is not str or type(sideband_name) is not str:
         return _match_family_numpy(freqs_hz, amplitude, name, f0_hz, harmonics=harmonics, tolerance=tolerance,
@@ -234,20 +235,7 @@ def _line_names(name: str, sideband_name: str, harmonics: int) -> tuple[str, ...
                  for tag in ("", f"-{sideband_name}", f"+{sideband_name}"))
 
 
-_FAMILY_KERNEL = None
 _nb_median = _nb_line = None  # set by _compile_family_kernel
-
-
-def _family_kernel():
-    """The compiled family kernel (`_compile_family_kernel`), or False if numba cannot compile it (e.g. a
-    read-only install with no writable cache directory): `match_family` then takes the numpy form."""
-    global _FAMILY_KERNEL
-    if _FAMILY_KERNEL is None:
-        try:
-            _FAMILY_KERNEL = _compile_family_kernel()
-        except Exception:
-            _FAMILY_KERNEL = False
-    return _FAMILY_KERNEL
 
 
 def warm_up() -> None:
@@ -449,6 +437,10 @@ def _compile_family_kernel():
         return 1, nh, row
 
     return kernel
+
+
+# False where numba cannot compile (`monitor.dsp.jit`): `match_family` then takes `_match_family_numpy`.
+_FAMILY_KERNEL = LazyKernel(_compile_family_kernel)
 
 
 def _match_family_numpy(

@@ -62,7 +62,7 @@ def test_shipped_model_bit_identical_row_by_row(shipped, rows, compiled, monkeyp
     through their numpy forms) or, numba unavailable, through the numpy forms."""
     calls = {"forest": 0, "ovr": 0, "normalise": 0}
     if compiled:
-        kernels = artifacts._kernels()
+        kernels = artifacts._KERNELS.get()
         assert kernels is not False
         for name in calls:  # count the kernels' calls
             def counted(*args, _name=name, _kernel=getattr(kernels, name)):
@@ -74,7 +74,7 @@ def test_shipped_model_bit_identical_row_by_row(shipped, rows, compiled, monkeyp
 
         monkeypatch.setattr(mc, "_ovr_decision_function", lambda *a: pytest.fail("numpy ovr used"))
     else:
-        monkeypatch.setattr(artifacts, "_KERNELS", False)
+        monkeypatch.setattr(artifacts._KERNELS, "value", False)
     fast = FastPredictor(shipped)
     calls = dict.fromkeys(calls, 0)  # not FastPredictor's warm-up calls
     ref_all = EnsembleClassifier.member_proba(shipped, rows)
@@ -92,7 +92,7 @@ def test_shipped_model_bit_identical_row_by_row(shipped, rows, compiled, monkeyp
 def test_the_loaded_model_runs_the_warmed_kernels(shipped, rows):
     """Loading warms the kernels (`monitor.pipeline.warm_up` loads the shipped classifier): the first
     window compiles nothing (no new signature), and the model's member_proba is the fast path's."""
-    kernels = artifacts._kernels()
+    kernels = artifacts._KERNELS.get()
     assert kernels is not False
     def signatures():
         return [len(k.signatures) for k in (kernels.forest, kernels.ovr, kernels.normalise)]
@@ -132,7 +132,7 @@ def test_ovr_kernel_matches_sklearn():
     """Random decision values with exact zeros, signed zeros, ties and huge values, 3 to 6 classes."""
     from sklearn.utils.multiclass import _ovr_decision_function
 
-    kernels = artifacts._kernels()
+    kernels = artifacts._KERNELS.get()
     assert kernels is not False
     rng = np.random.default_rng(11)
     for n_classes in (3, 4, 5, 6):

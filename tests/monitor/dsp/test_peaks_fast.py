@@ -105,9 +105,9 @@ def test_match_family_bit_identical_on_random_spectra(compiled, monkeypatch):
     (numba unavailable): the comparison is then of the numpy form with itself; what that case checks is
     that every call takes the fallback and none fails."""
     if compiled:
-        assert peaks._family_kernel() is not False
+        assert peaks._FAMILY_KERNEL.get() is not False
     else:
-        monkeypatch.setattr(peaks, "_FAMILY_KERNEL", False)
+        monkeypatch.setattr(peaks._FAMILY_KERNEL, "value", False)
     slow = []
     numpy_form = peaks._match_family_numpy
     monkeypatch.setattr(peaks, "_match_family_numpy", lambda *a, **k: slow.append(1) or numpy_form(*a, **k))
@@ -169,4 +169,4 @@ def test_real_envelope_spectrum_calls_bit_identical():
 
 def test_warm_up_loads_the_kernel():
     peaks.warm_up()
-    assert peaks._family_kernel() is not False
+    assert peaks._FAMILY_KERNEL.get() is not False

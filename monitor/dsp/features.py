@@ -42,6 +42,7 @@ from scipy import fft as sfft
 from monitor.dsp.envelope import ses_from_rfft
 from monitor.dsp.kurtogram import kurtogram_from_rfft
 from monitor.dsp.peaks import match_family
+from monitor.dsp.quality import finite_range
 from simulator.errors import InputError
 from simulator.geometry import BearingGeometry
 from simulator.kinematics import defect_frequencies
@@ -297,11 +298,11 @@ def extract_features(x: np.ndarray, fs: float, geometry: BearingGeometry, shaft_
     x = np.asarray(x, dtype=float)
     if x.ndim != 1:
         raise InputError(f"expected a 1-D window, got shape {x.shape}")
-    # A float window is finite iff its extremes are (NaN propagates through min/max, inf is an extreme);
-    # the extremes also give the flat-window check below (np.ptp is max − min): two reductions, not three.
-    lo, hi = (float(x.min()), float(x.max())) if x.size else (0.0, 0.0)  # empty: "too short" below
-    if not (math.isfinite(lo) and math.isfinite(hi)):
+    # The extremes also give the flat-window check below (np.ptp is max − min).
+    extremes = finite_range(x) if x.size else (0.0, 0.0)  # empty: "too short" below
+    if extremes is None:
         raise InputError("window holds NaN or inf samples")
+    lo, hi = extremes
     if not (math.isfinite(fs) and fs > 0):
         raise InputError(f"sample rate must be positive and finite, got {fs!r}")
     freqs = defect_frequencies(geometry, shaft_hz)

@@ -26,6 +26,21 @@ class SignalCheck:
         return self.problem is None
 
 
+def finite_range(x: np.ndarray) -> tuple[float, float] | None:
+    """(min, max) of a non-empty array, or None if any sample is NaN or inf.
+
+    For floats the extremes decide: min and max propagate NaN and an inf sample is an extreme, so this
+    takes two passes over the samples where np.isfinite and then min/max take three (~6 µs a 25.6 kHz
+    window). Other dtypes take the elementwise test (and its errors).
+    """
+    if x.dtype.kind == "f":
+        lo, hi = float(x.min()), float(x.max())
+        return (lo, hi) if math.isfinite(lo) and math.isfinite(hi) else None
+    if not np.all(np.isfinite(x)):
+        return None
+    return float(x.min()), float(x.max())
+
+
 def check_signal(
     x: np.ndarray, *, max_stuck_fraction: float = 0.5, max_clipped_fraction: float = 1e-3,
     min_clipped_samples: int = 8,
@@ -45,18 +60,11 @@ def check_signal(
     n = x.size
     if n == 0:
         return SignalCheck("empty", "the record holds no samples")
-    if x.dtype.kind == "f":
-        # Every sample is finite iff both extremes are: min and max propagate NaN, and an inf sample is an
-        # extreme. Saves the pass of np.isfinite over the record (~6 µs at 25.6 kHz).
-        lo, hi = float(x.min()), float(x.max())
-        finite = math.isfinite(lo) and math.isfinite(hi)
-    else:  # integers, complex, object: the elementwise test (and its errors), as before
-        finite = bool(np.all(np.isfinite(x)))
-    if not finite:
+    extremes = finite_range(x)
+    if extremes is None:
         bad = int(n - np.count_nonzero(np.isfinite(x)))
         return SignalCheck("nonfinite", f"{bad} of {n} samples are NaN or inf")
-    if x.dtype.kind != "f":
-        lo, hi = float(x.min()), float(x.max())
+    lo, hi = extremes
     span = hi - lo
     if span == 0.0 or span <= 1e-12 * max(abs(lo), abs(hi)):
         return SignalCheck("flat", f"flat signal: every sample is {lo:g} (dead or disconnected sensor)", 1.0)

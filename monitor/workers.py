@@ -42,7 +42,7 @@ import numpy as np
 
 from simulator.errors import BearingMonitorError
 
-log = logging.getLogger("bearing_monitor.daemon")
+log = logging.getLogger("bearing_monitor.workers")
 
 #: Whether arrays go through shared memory (`os.memfd_create` is Linux's; elsewhere they are pickled).
 SHARED_ARRAYS = hasattr(os, "memfd_create")

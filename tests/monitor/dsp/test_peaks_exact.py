@@ -47,3 +47,16 @@ def test_refine_frequency_score_is_np_nansum():
         t[rng.random(t.shape) < 0.02] = -np.inf
         with np.errstate(invalid="ignore"):
             assert np.array_equal(np.where(np.isnan(t), 0.0, t).sum(axis=1), np.nansum(t, axis=1), equal_nan=True)
+
+
+def test_odd_blocks_take_the_median_itself_at_their_centres():
+    """With odd blocks the centre c_j is a sample, where np.interp returns med[j] itself rather than
+    slope·0 + med[j]: they differ when the slope overflows (medians of opposite sign near the float
+    limit: inf·0 is NaN)."""
+    med = np.array([1.5e308, -1.5e308, 1.5e308, 2.0, -1.0e308])
+    for b in (5, 7, 48, 49):
+        size = med.size * b + b // 3
+        want = np.interp(np.arange(size, dtype=float), (np.arange(med.size) + 0.5) * b - 0.5, med)
+        with np.errstate(over="ignore", invalid="ignore"):
+            got = P._interp_block_centres(med, b, size)
+        assert _same(got, want), b

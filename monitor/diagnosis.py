@@ -230,6 +230,20 @@ class FamilyEvidence:
     evidence_db: float
 
 
+def gated_structure(matches: dict[str, FamilyMatch], shaft_hz: float, cfg: DiagnosisConfig
+                    ) -> tuple[dict[str, float], dict[str, np.ndarray]]:
+    """The families whose fundamental cleared the gate (name → its SNR) and the frequencies (Hz) of each
+    one's structure h·f1 ± j·fr (h ≤ harmonics+1, |j| ≤ 2), against which `explain_families` tests the
+    other families' lines."""
+    gate = {k: m.harmonics[0].snr for k, m in matches.items() if m.harmonics[0].snr >= cfg.gate_snr}
+    structure = {
+        k: np.array([h * matches[k].harmonics[0].found_hz + j * shaft_hz
+                     for h in range(1, cfg.harmonics + 2) for j in range(-2, 3)])
+        for k in gate
+    }
+    return gate, structure
+
+
 def explain_families(matches: dict[str, FamilyMatch], shaft_hz: float, resolution_hz: float,
                      cfg: DiagnosisConfig) -> dict[str, FamilyEvidence]:
     """Each family's evidence (dB) from its matched lines, with lines shared between families explained away.
@@ -245,12 +259,7 @@ def explain_families(matches: dict[str, FamilyMatch], shaft_hz: float, resolutio
     Used by `EnvelopeAssessor` and by `monitor.bandscan`.
     """
     line_db = 20.0 * math.log10(cfg.line_snr)
-    gate = {k: m.harmonics[0].snr for k, m in matches.items() if m.harmonics[0].snr >= cfg.gate_snr}
-    structure = {
-        k: np.array([h * matches[k].harmonics[0].found_hz + j * shaft_hz
-                     for h in range(1, cfg.harmonics + 2) for j in range(-2, 3)])
-        for k in gate
-    }
+    gate, structure = gated_structure(matches, shaft_hz, cfg)
     explain_tol = 2.0 * resolution_hz
     out: dict[str, FamilyEvidence] = {}
     for fault, m in matches.items():

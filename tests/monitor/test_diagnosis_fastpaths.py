@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pytest
 
-from monitor.diagnosis import DiagnosisConfig, FamilyEvidence, _excess, explain_families
+from monitor.diagnosis import DiagnosisConfig, FamilyEvidence, _excess, explain_families, gated_structure
 from monitor.dsp.peaks import FamilyMatch, Line
 from monitor.dsp.quality import check_signal
 
@@ -15,12 +15,7 @@ def _explain_reference(matches, shaft_hz, resolution_hz, cfg):
     """`explain_families` as it was: one numpy comparison per line and rival, the evidence of a family
     whose fundamental misses the gate as min(full sum, the fundamental's term)."""
     line_db = 20.0 * math.log10(cfg.line_snr)
-    gate = {k: m.harmonics[0].snr for k, m in matches.items() if m.harmonics[0].snr >= cfg.gate_snr}
-    structure = {
-        k: np.array([h * matches[k].harmonics[0].found_hz + j * shaft_hz
-                     for h in range(1, cfg.harmonics + 2) for j in range(-2, 3)])
-        for k in gate
-    }
+    gate, structure = gated_structure(matches, shaft_hz, cfg)  # unchanged: shared, not restated
     explain_tol = 2.0 * resolution_hz
     out = {}
     for fault, m in matches.items():

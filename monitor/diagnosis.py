@@ -39,10 +39,13 @@ from scipy import fft as sfft
 
 from monitor.dsp.block import Block
 from monitor.dsp.envelope import EnvelopeSpectrum, ses_from_rfft
+from monitor.dsp.families import (FamilySpec, block_floor, decoy_specs, family_evidence, family_specs,
+                                  fundamental_window, line_excess, other_combs, shaft_mask_bins)
 from monitor.dsp.kurtogram import Kurtogram, kurtogram_from_rfft
-from monitor.dsp.peaks import FamilyMatch, Line, floor_curve, match_family, refine_frequency
+from monitor.dsp.peaks import FamilyMatch, Line, floor_curve, match_family
+from monitor.dsp.speed import CombSpeed, shaft_comb_speed
 from monitor.dsp.quality import check_signal
-from monitor.dsp.whitening import cepstral_prewhiten_rfft, remove_shaft_harmonics_rfft
+from monitor.dsp.whitening import cepstral_prewhiten_rfft, remove_discrete_lines_rfft, remove_shaft_harmonics_rfft
 from simulator.errors import InputError
 from simulator.geometry import BearingGeometry
 from simulator.kinematics import DefectFrequencies, defect_frequencies
@@ -121,7 +124,10 @@ class DiagnosisConfig(BaseModel):
 
     harmonics: int = Field(3, ge=1, le=10, description="harmonics matched per family")
     slip_tolerance: float = Field(0.03, gt=0, le=0.1, description="±relative search of each fundamental (slip 1–2 %)")
-    speed_tolerance: float = Field(0.02, ge=0, le=0.1, description="±relative refinement of the given shaft speed")
+    # A nameplate speed or a drive's set point is often a few per cent off the true one (UESTC's nominal
+    # speeds up to ~6 %): the comb of shaft harmonics is searched this far; without a clear comb, each
+    # family searches its fundamental this much wider.
+    speed_tolerance: float = Field(0.08, ge=0, le=0.2, description="±relative search of the true shaft speed")
     resolution_hz: float | None = Field(None, gt=0, description="required resolution; default FTF/4 (resolves ±FTF sidebands)")
     prewhiten: Literal["shaft", "cepstral", "none"] = "shaft"
     max_level: int = Field(6, ge=0, le=10, description="deepest kurtogram level")
@@ -132,6 +138,9 @@ class DiagnosisConfig(BaseModel):
     line_snr: float = Field(3.0, gt=1)
     # Family evidence (dB excess summed over its lines) that makes a fault as likely as healthy.
     detect_db: float = Field(12.0, gt=0)
+    # A family must also beat the best decoy family of its structure, searched over the same bands and
+    # windows, by this much: 6 dB is twice its amplitude excess (monitor.dsp.families, point 2).
+    margin_db: float = Field(6.0, ge=0)
     # dB of evidence per nat of log-odds: 20·log10(e) ≈ 8.7 would treat amplitudes as likelihood ratios;
     # 4 dB/nat is sharper, because lines that clear the gate already carry most of the surprise.
     db_per_nat: float = Field(4.0, gt=0)
@@ -139,6 +148,54 @@ class DiagnosisConfig(BaseModel):
     # Kurtogram maximum below this many standard deviations of the Gaussian-noise SK estimate → no band
     # is impulsive; the whole band above the lines is demodulated instead.
     sk_sigmas: float = Field(4.0, ge=0)
+    # Demodulation bands start above this many times the highest fundamental (with its sideband): above
+    # the fault and shaft lines themselves (Randall & Antoni 2011 §3.2), whose harmonics there are edited
+    # out first (shaft lines and other discrete lines, monitor.dsp.whitening); a fast machine's resonance
+    # may lie only a few times above BPFI.
+    band_low_factor: float = Field(4.0, ge=1.0, le=10.0)
+    # The shaft harmonics are masked within ±(1.5 bins + this × k·fr): the comb-refined speed's error and
+    # its drift over a record (monitor.dsp.families.shaft_mask_bins).
+    shaft_mask_accuracy: float = Field(0.002, ge=0, le=0.02)
+
+
+@dataclass(frozen=True)
+class BandSearch:
+    """Every family and decoy family scored in every band of the kurtogram's tree (`search_bands`).
+
+    Attributes
+    ----------
+    families, decoys : tuple of FamilySpec
+    bands_hz : ndarray, shape (rows, 2)
+    evidence_db : ndarray, shape (rows, families)
+    decoy_db : ndarray, shape (rows, decoys)
+    null_db : ndarray, shape (families,)
+        The best decoy of each family's structure over all bands: what the search reaches on nothing.
+    best_row : ndarray of int, shape (families,)
+        Each family's best band.
+    """
+
+    families: tuple[FamilySpec, ...]
+    decoys: tuple[FamilySpec, ...]
+    bands_hz: np.ndarray
+    evidence_db: np.ndarray
+    decoy_db: np.ndarray
+    null_db: np.ndarray
+    best_row: np.ndarray
+
+    @property
+    def best_db(self) -> np.ndarray:
+        return self.evidence_db[self.best_row, np.arange(len(self.families))]
+
+    @property
+    def significance_db(self) -> np.ndarray:
+        """Each family's best evidence minus its null (dB)."""
+        return self.best_db - self.null_db
+
+    def to_json(self) -> dict:
+        return {"bands": int(self.bands_hz.shape[0]), "decoys": len(self.decoys) // 3, "families": {
+            f.name: {"evidence_db": round(float(self.best_db[j]), 2), "null_db": round(float(self.null_db[j]), 2),
+                     "band_hz": [round(float(b), 1) for b in self.bands_hz[self.best_row[j]]]}
+            for j, f in enumerate(self.families)}}
 
 
 @dataclass(frozen=True)
@@ -154,9 +211,15 @@ class AnalysisContext:
     spectrum: np.ndarray  # rfft of the mean-free record
     whitened: np.ndarray  # the same after pre-whitening (``config.prewhiten``): what the bands are cut from
     kurtogram: Kurtogram
-    ses: EnvelopeSpectrum
+    ses: EnvelopeSpectrum  # the verdict's band: the best band of the most significant family, else the kurtogram's
     config: DiagnosisConfig
     extras: dict[str, Any] = field(default_factory=dict)
+    speed: CombSpeed | None = None
+    search: BandSearch | None = None
+    #: the squared envelope spectra of the candidate bands (the kurtogram's and each significant family's best)
+    candidates: tuple[EnvelopeSpectrum, ...] = ()
+    #: relative search of each fundamental: the slip, plus the speed search when no shaft comb fixed the speed
+    tolerance: float = 0.03
 
 
 class Assessor(Protocol):
@@ -167,56 +230,84 @@ class Assessor(Protocol):
     def __call__(self, ctx: AnalysisContext) -> Assessment: ...
 
 
-#: Families matched by the envelope assessor: label, defect-frequency key, sideband key and tag.
-ENVELOPE_FAMILIES = (
-    ("outer_race", "bpfo", None, ""),
-    ("inner_race", "bpfi", "shaft_hz", "fr"),
-    ("ball", "two_bsf", "ftf", "ftf"),
-    ("cage", "ftf", None, ""),
-)
+#: The labels the envelope reports, and which family specs carry each (`monitor.dsp.families`).
+LABEL_FAMILIES = {"outer_race": ("outer_race",), "inner_race": ("inner_race",), "ball": ("ball", "ball_bsf"),
+                  "cage": ("cage",)}
 
 
 class EnvelopeAssessor:
-    """Scores each fault from its line family in the squared envelope spectrum.
+    """Scores each fault from its line family in the squared envelope spectra of the candidate bands.
 
-    Family evidence E (dB) = Σ over harmonics of max(0, SNR_dB − line_dB) + sideband_weight · the same
-    over sidebands, counted only if the fundamental clears ``gate_snr``. Log-odds against healthy:
-    (E − detect_db) / db_per_nat. A cage verdict needs the FTF family alone: FTF lines also appear as
-    modulation of race and ball faults, so cage is scored only when no race or ball family is detected.
+    For every candidate band (`AnalysisContext.candidates`) the shaft harmonics are masked, every family is
+    matched (`monitor.dsp.peaks.match_family`) and lines shared between families are explained away
+    (`explain_families`); a family's evidence E is its best over the bands. Two conditions make a fault:
+    E ≥ ``detect_db`` in the exact spectrum, and, over the band search, its evidence beats the best decoy
+    family of its structure by ``margin_db`` (significance S, `BandSearch`). Log-odds against healthy:
+    min(E − detect_db, S − margin_db) / db_per_nat — positive only when both hold. A cage verdict needs the
+    FTF family alone: FTF lines also appear as modulation of race and ball faults, so cage is scored only
+    when no race or ball family is detected. Without a shaft comb (the speed not fixed), two families
+    detected at speeds that disagree make the record ambiguous (``notes["speed_ambiguous"]``).
     """
 
     name = "envelope"
-    version = "1"
+    version = "2"
     weight = 1.0
 
     def __call__(self, ctx: AnalysisContext) -> Assessment:
         cfg = ctx.config
-        f = ctx.freqs
-        values = {"bpfo": f.bpfo, "bpfi": f.bpfi, "two_bsf": f.two_bsf, "ftf": f.ftf, "shaft_hz": ctx.shaft_hz}
+        search = ctx.search
+        names = [f.name for f in search.families]
+        sig = dict(zip(names, search.significance_db.tolist()))
+        null = dict(zip(names, search.null_db.tolist()))
+        pinned = ctx.speed is None or ctx.speed.found or cfg.speed_tolerance == 0
+        best: dict[str, tuple[FamilyEvidence, EnvelopeSpectrum]] = {}
+        for ses in ctx.candidates:
+            scored = score_band(ses, ctx.shaft_hz, search.families, cfg, ctx.tolerance, pinned,
+                                ctx.extras.get("other_combs_hz", ()))
+            for name, fe in scored.items():
+                if name not in best or fe.evidence_db > best[name][0].evidence_db:
+                    best[name] = (fe, ses)
         scores: dict[str, float] = {}
         evidence: list[Evidence] = []
-        notes: dict[str, Any] = {}
-        matches = {
-            fault: match_family(
-                ctx.ses.freqs_hz, ctx.ses.amplitude, key, values[key], harmonics=cfg.harmonics,
-                tolerance=cfg.slip_tolerance, sideband_hz=values[sb_key] if sb_key else None,
-                sideband_name=sb_tag, resolution_hz=ctx.ses.resolution_hz, floor=ctx.extras.get("ses_floor"),
-            )
-            for fault, key, sb_key, sb_tag in ENVELOPE_FAMILIES
-        }
-        detected: set[str] = set()
-        explained = explain_families(matches, ctx.shaft_hz, ctx.ses.resolution_hz, cfg)
-        for fault, *_ in ENVELOPE_FAMILIES:
-            fe = explained[fault]
-            notes[fault] = {"evidence_db": round(fe.evidence_db, 2), "slip": round(matches[fault].slip, 4),
-                            "gated": fe.gated, "explained_away": list(fe.explained_away)}
-            z = (fe.evidence_db - cfg.detect_db) / cfg.db_per_nat
-            if fault == "cage" and detected:
-                z = min(z, -cfg.detect_db / cfg.db_per_nat)
-            scores[fault] = z
-            if z > 0:
-                detected.add(fault)
-            evidence.extend(_as_evidence(fe.match, fault, cfg.line_snr) if fe.match.harmonics else [])
+        notes: dict[str, Any] = {"families": {}}
+        detected: dict[str, float] = {}
+        chosen: dict[str, str] = {}
+        for label, fams in LABEL_FAMILIES.items():
+            z_best, pick = -math.inf, fams[0]
+            for fam in fams:
+                fe = best[fam][0]
+                z = min(fe.evidence_db - cfg.detect_db, sig[fam] - cfg.margin_db) / cfg.db_per_nat
+                notes["families"][fam] = {
+                    "evidence_db": round(fe.evidence_db, 2), "significance_db": round(sig[fam], 2),
+                    "null_db": round(null[fam], 2), "gated": fe.gated, "explained_away": list(fe.explained_away),
+                    "band_hz": [round(b, 1) for b in best[fam][1].band_hz],
+                    "found_hz": round(fe.match.harmonics[0].found_hz, 4) if fe.match.harmonics else None}
+                if z > z_best:
+                    z_best, pick = z, fam
+            if label == "cage" and detected:
+                z_best = min(z_best, -cfg.detect_db / cfg.db_per_nat)
+            scores[label] = float(z_best)
+            chosen[label] = pick
+            if z_best > 0:
+                detected[label] = z_best
+            fe = best[pick][0]
+            evidence.extend(_as_evidence(fe.match, label, cfg.line_snr) if fe.match.harmonics else [])
+        notes["chosen"] = chosen
+        notes["detected"] = sorted(detected, key=lambda k: -detected[k])
+        if not pinned and len(detected) > 1:
+            # Without a shaft comb each family found its own speed; two that disagree leave the fault open.
+            speeds = {}
+            for label in detected:
+                spec = next(f for f in search.families if f.name == chosen[label])
+                m = best[chosen[label]][0].match
+                speeds[label] = m.harmonics[0].found_hz / spec.order
+            ref = speeds[notes["detected"][0]]
+            off = {k: v for k, v in speeds.items() if abs(v / ref - 1) > cfg.slip_tolerance}
+            if off:
+                notes["speed_ambiguous"] = "the lines fit " + " or ".join(
+                    f"{k.replace('_', ' ')} at {60 * v:.0f} rpm" for k, v in speeds.items())
+        bands = {label: tuple(best[chosen[label]][1].band_hz) for label in LABEL_FAMILIES}
+        notes["bands_hz"] = {k: [round(b, 1) for b in v] for k, v in bands.items()}
         return Assessment(assessor=self.name, version=self.version, scores=scores, evidence=evidence, notes=notes)
 
 
@@ -230,49 +321,63 @@ class FamilyEvidence:
     evidence_db: float
 
 
-def gated_structure(matches: dict[str, FamilyMatch], shaft_hz: float, cfg: DiagnosisConfig
-                    ) -> tuple[dict[str, float], dict[str, np.ndarray]]:
-    """The families whose fundamental cleared the gate (name → its SNR) and the frequencies (Hz) of each
-    one's structure h·f1 ± j·fr (h ≤ harmonics+1, |j| ≤ 2), against which `explain_families` tests the
-    other families' lines."""
-    gate = {k: m.harmonics[0].snr for k, m in matches.items() if m.harmonics[0].snr >= cfg.gate_snr}
-    structure = {
-        k: np.array([h * matches[k].harmonics[0].found_hz + j * shaft_hz
-                     for h in range(1, cfg.harmonics + 2) for j in range(-2, 3)])
-        for k in gate
-    }
-    return gate, structure
+def family_structure(match: FamilyMatch, spec: FamilySpec, shaft_hz: float, harmonics: int) -> np.ndarray:
+    """Frequencies (Hz) a family found at ``match`` accounts for: h·f1 ± j·fr (h ≤ harmonics + 1, |j| ≤ 2,
+    the shaft modulation every fault line carries, Randall & Antoni 2011 §2.2) and h·f1 ± its own
+    sideband spacing."""
+    f1 = match.harmonics[0].found_hz
+    sb = spec.sideband_order * f1 / spec.order if spec.sideband_order else 0.0
+    out = [h * f1 + j * shaft_hz for h in range(1, harmonics + 2) for j in range(-2, 3)]
+    if sb:
+        out += [h * f1 + s * sb for h in range(1, harmonics + 2) for s in (-1.0, 1.0)]
+    return np.array(out)
 
 
-def explain_families(matches: dict[str, FamilyMatch], shaft_hz: float, resolution_hz: float,
-                     cfg: DiagnosisConfig) -> dict[str, FamilyEvidence]:
+def explain_families(matches: dict[str, FamilyMatch], specs: Sequence[FamilySpec], shaft_hz: float,
+                     resolution_hz: float, cfg: DiagnosisConfig,
+                     peaks: tuple[np.ndarray, np.ndarray] | None = None) -> dict[str, FamilyEvidence]:
     """Each family's evidence (dB) from its matched lines, with lines shared between families explained away.
 
     Evidence E = Σ max(0, SNR_dB − line_dB) over the harmonics + ``sideband_weight`` · the same over the
     sidebands; a family whose fundamental does not clear ``gate_snr`` counts its fundamental only.
 
-    Explaining away: fault lines are modulated by the shaft (h·f ± j·fr, Randall & Antoni 2011 §2.2),
-    and on a 6205 BPFO + fr = 4.58 fr lies within 3 % of 2·BSF = 4.71 fr, 3·BPFO = 10.75 fr within
-    0.7 % of 2·BPFI = 10.83 fr. A line that coincides (within 2 resolution bins) with the structure
-    h·f1 ± j·fr (h ≤ harmonics+1, |j| ≤ 2) of another family whose fundamental cleared the gate with a
-    higher SNR is credited to that family only; a family whose fundamental is explained away is dropped.
-    Used by `EnvelopeAssessor` and by `monitor.bandscan`.
+    Explaining away, greedy: each family keeps only the lines that do not coincide (within 2 resolution
+    bins) with the structure (`family_structure`) of a family taken before it whose fundamental cleared
+    the gate, and is dropped if its fundamental is one of them. The families are taken in the order of how
+    much of the spectrum their structure explains — the dB excess of all the lines in ``peaks``
+    (frequencies, SNR dB) that lie on it — else of the evidence of their harmonic series. Fault lines
+    form a lattice h·f ± j·fr; a line of it picked as another family's fundamental (a 6204's 2·BSF window
+    holds BPFI − fr; a 6205's 2·BSF window holds BPFO + fr) makes that family's own lattice a shifted
+    copy, which explains less of what is there than the lattice centred on the true fault.
     """
     line_db = 20.0 * math.log10(cfg.line_snr)
-    gate, structure = gated_structure(matches, shaft_hz, cfg)
+    spec_of = {s.name: s for s in specs}
+    # Ranked by the evidence of the harmonic series alone (gated), then by all lines: a family whose
+    # sidebands happen to fall on another family's harmonics must not outrank it by their number.
     explain_tol = 2.0 * resolution_hz
+
+    def rank(k: str) -> tuple[float, float]:
+        m = matches[k]
+        harm_db, gated = _family_db(m.harmonics, (), line_db, cfg)
+        if not gated or k not in spec_of:
+            return (0.0, 0.0)
+        if peaks is None or peaks[0].size == 0:
+            return (harm_db, _family_db(m.harmonics, m.sidebands, line_db, cfg)[0])
+        st = family_structure(m, spec_of[k], shaft_hz, cfg.harmonics)
+        on = (np.abs(peaks[0][:, None] - st[None, :]) <= explain_tol).any(axis=1)
+        return (float(np.sum(np.maximum(peaks[1][on] - line_db, 0.0))), harm_db)
+
+    ranks = {k: rank(k) for k in matches}
+    order = sorted(matches, key=lambda k: (-ranks[k][0], -ranks[k][1]))
+    taken: list[np.ndarray] = []
     out: dict[str, FamilyEvidence] = {}
-    for fault, m in matches.items():
-        own = m.harmonics[0].snr
-        rivals = [structure[k] for k, snr in gate.items() if k != fault and snr > own]
-        explained: list[str] = []
-        harmonics, sidebands = m.harmonics, m.sidebands
-        if rivals:
-            # All the family's lines against all rival structure lines in one broadcast comparison (the
-            # same float64 differences as one ``np.abs(r - found_hz)`` per line and rival, ~5 µs each).
+    for fault in order:
+        m = matches[fault]
+        harmonics, sidebands, explained = m.harmonics, m.sidebands, []
+        if taken:
             lines = m.harmonics + m.sidebands
             found = np.array([ln.found_hz for ln in lines])
-            hit = (np.abs(np.concatenate(rivals)[:, None] - found) <= explain_tol).any(axis=0).tolist()
+            hit = (np.abs(np.concatenate(taken)[:, None] - found) <= explain_tol).any(axis=0).tolist()
             if hit[0]:  # the fundamental is explained away: the family is dropped
                 harmonics, sidebands, explained = (), (), [m.harmonics[0].name]
             else:
@@ -280,16 +385,79 @@ def explain_families(matches: dict[str, FamilyMatch], shaft_hz: float, resolutio
                 harmonics = tuple(ln for ln, h in zip(m.harmonics, hit) if not h)
                 sidebands = tuple(ln for ln, h in zip(m.sidebands, hit[nh:]) if not h)
                 explained = [ln.name for ln, h in zip(lines, hit) if h]
-        gated = bool(harmonics) and harmonics[0].snr >= cfg.gate_snr
-        if gated:
-            e_db = _excess(harmonics, line_db) + cfg.sideband_weight * _excess(sidebands, line_db)
-        else:
-            # Only the (weak) fundamental counts. (This was min(the full sum, the fundamental's term): the
-            # full sum starts with that term and adds terms ≥ 0, so the minimum is always that term.)
-            e_db = _excess(harmonics[:1], line_db)
-        out[fault] = FamilyEvidence(FamilyMatch(m.name, m.expected_hz, harmonics, sidebands), tuple(explained),
-                                    gated, float(e_db))
+        e_db, gated = _family_db(harmonics, sidebands, line_db, cfg)
+        fm = FamilyMatch(m.name, m.expected_hz, harmonics, sidebands)
+        if gated and fault in spec_of and spec_of[fault].label != "cage":
+            taken.append(family_structure(fm, spec_of[fault], shaft_hz, cfg.harmonics))
+        out[fault] = FamilyEvidence(fm, tuple(explained), gated, float(e_db))
     return out
+
+
+def _family_db(harmonics: Sequence[Line], sidebands: Sequence[Line], line_db: float,
+               cfg: DiagnosisConfig) -> tuple[float, bool]:
+    """(evidence dB, gated) of a family's lines (the rule of `explain_families`)."""
+    gated = bool(harmonics) and harmonics[0].snr >= cfg.gate_snr
+    if gated:
+        return _excess(harmonics, line_db) + cfg.sideband_weight * _excess(sidebands, line_db), True
+    return _excess(harmonics[:1], line_db), False
+
+
+def score_band(ses: EnvelopeSpectrum, shaft_hz: float, specs: Sequence[FamilySpec], cfg: DiagnosisConfig,
+               tolerance: float, pinned: bool, combs_hz: tuple[float, ...] = ()) -> dict[str, FamilyEvidence]:
+    """Every family matched in one band's envelope spectrum, shaft harmonics masked, lines explained away.
+
+    With the speed fixed (``pinned``) each fundamental is searched within ±``tolerance`` of the kinematic
+    frequency and its sidebands sit at the known fr or FTF. Without it, the fundamental is searched in the
+    wide window and the sidebands are placed at the spacing its own fundamental implies (fr = f1/order):
+    a family then carries its own speed, and an inner race (±fr) and a ball (±FTF) found on the same line
+    differ in their sidebands.
+    """
+    floor = floor_curve(ses.amplitude, 80)
+    amp = ses.amplitude
+    if pinned:
+        mask = shaft_mask_bins(amp.size, ses.bin_hz, shaft_hz, ses.resolution_hz, accuracy=cfg.shaft_mask_accuracy,
+                               combs_hz=combs_hz)
+        amp = np.where(mask, np.minimum(amp, floor), amp)
+    matches: dict[str, FamilyMatch] = {}
+    for spec in specs:
+        f0 = spec.order * shaft_hz
+        line = LINE_NAME.get(spec.name, spec.name)
+        # The fundamental's window (monitor.dsp.families.fundamental_window), as a centre and half-width.
+        o_lo, o_hi = fundamental_window(spec.order, tolerance, shaft_known=pinned)
+        centre, half = 0.5 * (o_lo + o_hi) * shaft_hz, 0.5 * (o_hi - o_lo) / (0.5 * (o_lo + o_hi))
+        if pinned:
+            sb = spec.sideband_order * shaft_hz if spec.sideband_order else None
+            m = match_family(ses.freqs_hz, amp, line, centre, harmonics=cfg.harmonics, tolerance=half,
+                             sideband_hz=sb, sideband_name=_SB_NAME[spec.kind], resolution_hz=ses.resolution_hz,
+                             floor=floor)
+        else:
+            m = match_family(ses.freqs_hz, amp, line, centre, harmonics=cfg.harmonics, tolerance=half,
+                             resolution_hz=ses.resolution_hz, floor=floor)
+            if spec.sideband_order:
+                f1 = m.harmonics[0].found_hz
+                m = match_family(ses.freqs_hz, amp, line, f1, harmonics=cfg.harmonics, tolerance=1e-9,
+                                 sideband_hz=spec.sideband_order * f1 / spec.order,
+                                 sideband_name=_SB_NAME[spec.kind], resolution_hz=ses.resolution_hz, floor=floor)
+        # The fundamental is expected at the kinematic frequency, whatever window it was searched in.
+        first = m.harmonics[0]
+        fund = Line(first.name, f0, first.found_hz, first.amplitude, first.floor, first.snr)
+        matches[spec.name] = FamilyMatch(m.name, f0, (fund, *m.harmonics[1:]), m.sidebands)
+    return explain_families(matches, specs, shaft_hz, ses.resolution_hz, cfg, spectrum_peaks(ses, amp, floor, cfg))
+
+
+def spectrum_peaks(ses: EnvelopeSpectrum, amplitude: np.ndarray, floor: np.ndarray,
+                   cfg: DiagnosisConfig) -> tuple[np.ndarray, np.ndarray]:
+    """(frequencies Hz, SNR dB) of the local maxima of an envelope spectrum above ``line_snr`` × floor."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        snr = amplitude / floor
+    core = snr[1:-1]
+    i = np.flatnonzero((core >= cfg.line_snr) & (core >= snr[:-2]) & (core > snr[2:])) + 1
+    return ses.freqs_hz[i], 20.0 * np.log10(snr[i])
+
+
+_SB_NAME = {"plain": "fr", "fr": "fr", "ftf": "ftf"}
+#: Line names of each family in the evidence (``bpfo*2``, ``bpfi*1-fr``, ``two_bsf*1+ftf``, ...).
+LINE_NAME = {"outer_race": "bpfo", "inner_race": "bpfi", "ball": "two_bsf", "ball_bsf": "bsf", "cage": "ftf"}
 
 
 def _excess(lines: Sequence[Line], line_db: float) -> float:
@@ -396,30 +564,67 @@ def diagnose_signal(
     for a in all_assessors[1:]:
         versions[a.name] = a.version
     evidence = sorted((e for r in results for e in r.evidence if e.fault == fault), key=lambda e: -e.snr)
-    f = ctx.freqs
+    env_notes = results[0].notes
     best = max((e for r in results for e in r.evidence), key=lambda e: e.snr, default=None)
     if best is not None:
         prov["strongest_line"] = f"{best.name} {best.found_hz:.1f} Hz {best.snr_db:.1f} dB"
+    # The speed: the shaft comb's, or (no comb) the one the verdict's own lines imply.
+    fr, speed_source = ctx.shaft_hz, _speed_source(ctx)
+    if ctx.speed is not None and not ctx.speed.found and fault in LABEL_FAMILIES and evidence:
+        fam = env_notes["chosen"][fault]
+        spec = next(sp for sp in ctx.search.families if sp.name == fam)
+        f1 = env_notes["families"][fam]["found_hz"]
+        if f1:
+            fr, speed_source = f1 / spec.order, f"from the {fault.replace('_', ' ')} lines (no shaft comb)"
+    f = defect_frequencies(geometry, fr) if fr != ctx.shaft_hz else ctx.freqs
+    band_hz = tuple(env_notes["bands_hz"][fault]) if fault in env_notes.get("bands_hz", {}) else ctx.ses.band_hz
     if fault == "healthy":
-        reason = "no defect family stands out of the envelope noise floor" + (
-            f" (strongest line {best.name} at {best.snr_db:.1f} dB)" if best else "")
+        reason = healthy_reason(env_notes, cfg)
         severity, sev_index = "none", 0.0
     else:
-        sev_index = sum(e.amplitude for e in evidence if "+" not in e.name and "-" not in e.name) / ctx.ses.dc
+        dc = next((c.dc for c in ctx.candidates if tuple(round(b, 1) for b in c.band_hz) == tuple(band_hz)),
+                  ctx.ses.dc)
+        sev_index = sum(e.amplitude for e in evidence if "+" not in e.name and "-" not in e.name) / dc
         severity = _severity(sev_index)
         reason = f"{fault.replace('_', ' ')}: " + ", ".join(f"{e.name} {e.snr_db:.1f} dB" for e in evidence[:4])
     return Diagnosis(
-        fault=fault, confidence=float(probs[fault]), shaft_hz=ctx.shaft_hz, shaft_hz_given=float(shaft_hz),
+        fault=fault, confidence=float(probs[fault]), shaft_hz=fr, shaft_hz_given=float(shaft_hz),
         frequencies=Frequencies(ftf=f.ftf, bpfo=f.bpfo, bpfi=f.bpfi, bsf=f.bsf, two_bsf=f.two_bsf, vc=f.vc),
         evidence=evidence, deciding_line=evidence[0].name if evidence else None, severity=severity,
         severity_index=float(sev_index), probabilities={k: float(v) for k, v in probs.items()}, reason=reason,
-        band_hz=tuple(float(b) for b in ctx.ses.band_hz), model_versions=versions,
+        band_hz=tuple(float(b) for b in band_hz), model_versions=versions,
         provenance={**prov, "prewhiten": cfg.prewhiten, "band_rule": ctx.extras["band_rule"],
                     "kurtogram_level": ctx.kurtogram.level,
                     "kurtogram_sk": ctx.kurtogram.max_sk,
+                    "speed": {"source": speed_source, "search": cfg.speed_tolerance,
+                              **({"comb": ctx.speed.to_json()} if ctx.speed is not None else {})},
+                    "band_search": ctx.search.to_json(),
                     "assessor_notes": {r.assessor: r.notes for r in results},
                     "assessor_scores": {r.assessor: dict(r.scores) for r in results}},
     )
+
+
+def _speed_source(ctx: AnalysisContext) -> str:
+    """How the shaft speed used was found, in words."""
+    if ctx.speed is None:
+        return "given"
+    if ctx.speed.found:
+        return (f"shaft comb ({ctx.speed.present}/{ctx.speed.harmonics} harmonics, {ctx.speed.mean_db:.1f} dB) "
+                f"within ±{ctx.speed.search:.0%} of the given speed")
+    return f"given (no shaft comb within ±{ctx.speed.search:.0%}; each family searched ±{ctx.tolerance:.0%})"
+
+
+def healthy_reason(notes: dict[str, Any], cfg: DiagnosisConfig) -> str:
+    """Why a record is called healthy: the family that came closest, against both of its bars."""
+    fams = notes.get("families", {})
+    if not fams:
+        return "no defect family stands out of the envelope noise floor"
+    name, top = max(fams.items(), key=lambda kv: min(kv[1]["evidence_db"] - cfg.detect_db,
+                                                      kv[1]["significance_db"] - cfg.margin_db))
+    label = {"ball_bsf": "ball (BSF)"}.get(name, name.replace("_", " "))
+    return (f"no defect family stands out: the closest, {label}, has {top['evidence_db']:.1f} dB of line evidence "
+            f"(needs {cfg.detect_db:g}) and {top['significance_db']:+.1f} dB over the best decoy family "
+            f"(needs {cfg.margin_db:+g})")
 
 
 def diagnose_block(block: Block, geometry: BearingGeometry, shaft_hz: float, **kwargs: Any) -> Diagnosis:
@@ -451,25 +656,39 @@ def analyse(x: np.ndarray, fs: float, geometry: BearingGeometry, shaft_hz: float
     mag = np.abs(spectrum)
     # One robust floor of |X| (blocks of 48 bins) serves the speed comb and the shaft-line editing.
     mag_floor = floor_curve(mag, 48)
-    fr = shaft_hz
+    speed = None
+    fr = float(shaft_hz)
+    tolerance = cfg.slip_tolerance
     if cfg.speed_tolerance > 0:
-        fr, _ = refine_frequency(np.arange(mag.size) * df, mag, shaft_hz, tolerance=cfg.speed_tolerance,
-                                 harmonics=8, floor=mag_floor)
+        speed = shaft_comb_speed(mag, mag_floor, df, shaft_hz, search=cfg.speed_tolerance)
+        fr = speed.hz
+        if not speed.found:
+            tolerance = cfg.slip_tolerance + cfg.speed_tolerance
+    pinned = speed is None or speed.found
     freqs = defect_frequencies(geometry, fr)
+    widen = tolerance - cfg.slip_tolerance  # the speed's own uncertainty, when no comb fixed it
+    f_hi = max(freqs.bpfo, freqs.bpfi + fr, freqs.two_bsf + freqs.ftf) * (1 + widen)
     if cfg.prewhiten == "shaft":
-        work = remove_shaft_harmonics_rfft(spectrum, n, fs, fr, floor=mag_floor)
+        work = remove_shaft_harmonics_rfft(spectrum, n, fs, fr, floor=mag_floor) if pinned else spectrum
+        # Discrete lines in the bands the envelope is taken from (an inverter's carrier, gear mesh), except
+        # combs spaced like a defect family (a fault without slip).
+        keep = tuple(tuple(o * fr for o in fundamental_window(f.order, tolerance, shaft_known=pinned))
+                     for f in family_specs(geometry))
+        work = remove_discrete_lines_rfft(work, n, fs, low_hz=cfg.band_low_factor * f_hi, floor=mag_floor,
+                                          keep_spacings_hz=keep,
+                                          shaft_spacing_hz=(fr * (1 - cfg.speed_tolerance), fr * (1 + cfg.speed_tolerance)))
     elif cfg.prewhiten == "cepstral":
         work = cepstral_prewhiten_rfft(spectrum, n)
     else:
         work = spectrum
-    f_hi = max(freqs.bpfo, freqs.bpfi + fr, freqs.two_bsf + freqs.ftf)
     # The band must lie above the envelope lines it is to carry (Randall & Antoni 2011 §3.2: demodulate a
     # resonance excited by the impacts, not the low-frequency region where the fault and shaft lines
-    # themselves sit): its lower edge above the highest line matched, (harmonics + 1)·f_hi.
+    # themselves sit): its lower edge above them, band_low_factor·f_hi.
+    f_max = envelope_top_hz(f_hi, cfg, df, fr, tolerance)
     kg = kurtogram_from_rfft(work, n, fs, max_level=cfg.max_level,
                              min_bandwidth_hz=cfg.min_band_factor * (freqs.bpfi + fr),
-                             min_low_hz=(cfg.harmonics + 1) * f_hi)
-    f_max = envelope_top_hz(f_hi, cfg, df, fr)
+                             min_low_hz=cfg.band_low_factor * f_hi, envelope_hz=f_max,
+                             envelope_min_hz=2.0 * f_hi)
     # For complex Gaussian noise the SK estimate of a band of m samples has a standard deviation of about
     # 2/sqrt(m) (Antoni, MSSP 20 (2006) 282, §4.1). Below sk_sigmas of them nothing is impulsive — e.g.
     # a fast fault whose rings overlap into a periodic signal (negative SK) — and the "best" band is only
@@ -477,17 +696,89 @@ def analyse(x: np.ndarray, fs: float, geometry: BearingGeometry, shaft_hz: float
     m_best = (kg.band_hz[1] - kg.band_hz[0]) / df
     band, band_rule = kg.band_hz, "kurtogram"
     if kg.max_sk < cfg.sk_sigmas * 2.0 / math.sqrt(max(m_best, 1.0)):
-        band, band_rule = ((cfg.harmonics + 1) * f_hi, 0.5 * fs), "wide (no significant spectral kurtosis)"
-    ses = ses_from_rfft(work, n, fs, band, f_max_hz=f_max)
-    # SES floor: blocks of 80 grid bins = 40 resolution bins (the grid is zero-padded ×2).
+        band, band_rule = (cfg.band_low_factor * f_hi, 0.5 * fs), "wide (no significant spectral kurtosis)"
+    # Other rotations near the shaft's (a belt-driven shaft, a second rotor): their harmonics in the
+    # envelope of the kurtogram's band are masked with the shaft's (monitor.dsp.families.other_combs).
+    first = ses_from_rfft(work, n, fs, band, f_max_hz=f_max)
+    combs: tuple[float, ...] = ()
+    if pinned and cfg.speed_tolerance > 0:
+        fl0 = floor_curve(first.amplitude, 80)
+        combs = tuple(other_combs(20.0 * np.log10(np.maximum(first.amplitude, 1e-300) / np.maximum(fl0, 1e-300)),
+                                  first.bin_hz, fr, cfg.speed_tolerance, line_db=20.0 * math.log10(cfg.line_snr)))
+    search = search_bands(kg, geometry, fr, cfg, tolerance, pinned, combs)
+    # Candidate bands for the exact spectra: the kurtogram's (or the wide band), and the best band of each
+    # of the (at most two) families that stand highest above their decoys in the search.
+    cand = [tuple(band)]
+    order = np.argsort(-search.significance_db)
+    for j in order[:2]:
+        if search.significance_db[j] <= 0:
+            break
+        b = tuple(float(v) for v in search.bands_hz[search.best_row[j]])
+        if b not in cand:
+            cand.append(b)
+    spectra = (first, *(ses_from_rfft(work, n, fs, b, f_max_hz=f_max) for b in cand[1:]))
+    # The verdict's band: the most significant family's, if any family stands above its decoys.
+    ses = spectra[1] if len(spectra) > 1 else spectra[0]
     ses_floor = floor_curve(ses.amplitude, 80)
     return AnalysisContext(np.asarray(x), fs, geometry, shaft_hz, fr, freqs, spectrum, work, kg, ses, cfg,
-                           {"ses_floor": ses_floor, "band_rule": band_rule})
+                           {"ses_floor": ses_floor, "band_rule": band_rule, "other_combs_hz": combs}, speed, search,
+                           spectra, tolerance)
 
 
-def envelope_top_hz(f_hi: float, cfg: DiagnosisConfig, resolution_hz: float, shaft_hz: float) -> float:
+def search_bands(kg: Kurtogram, geometry: BearingGeometry, shaft_hz: float, cfg: DiagnosisConfig,
+                 tolerance: float, pinned: bool, combs_hz: tuple[float, ...] = ()) -> BandSearch:
+    """Every family and decoy family scored in every band of the kurtogram's tree (`BandSearch`).
+
+    The bands' squared envelope spectra come with the kurtogram (`monitor.dsp.kurtogram.BandEnvelopes`);
+    each row's floor is the median of blocks of 40 bins, the shaft harmonics are masked when the speed is
+    fixed, and `monitor.dsp.families.family_evidence` scores every family and decoy. A family's null is the
+    best decoy of its own structure in any band: the search's reach on lines of nothing.
+    """
+    env = kg.envelopes
+    families = family_specs(geometry)
+    decoys = decoy_specs(geometry, tolerance, harmonics=cfg.harmonics)
+    amp = env.amplitude
+    floor = block_floor(amp, 40)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        snr_db = np.maximum(amp, np.float32(1e-30))
+        snr_db /= np.maximum(floor, np.float32(1e-30))
+        np.log10(snr_db, out=snr_db)
+        snr_db *= 20.0
+    if pinned:
+        mask = shaft_mask_bins(amp.shape[1], env.step_hz, shaft_hz, env.step_hz, accuracy=cfg.shaft_mask_accuracy,
+                               combs_hz=combs_hz)
+        snr_db[:, mask] = 0.0
+    kw = dict(harmonics=cfg.harmonics, tolerance=tolerance, line_db=20.0 * math.log10(cfg.line_snr),
+              gate_db=20.0 * math.log10(cfg.gate_snr), sideband_weight=cfg.sideband_weight,
+              sidebands_from_fundamental=not pinned)
+    kw["excess"] = line_excess(snr_db, 2, kw["line_db"])  # ±1.5 resolution bins on the record's own grid
+    fam = family_evidence(snr_db, env.step_hz, env.step_hz, shaft_hz, families, **kw)
+    dec = family_evidence(snr_db, env.step_hz, env.step_hz, shaft_hz, decoys, **kw)
+    kinds = np.array([d.kind for d in decoys])
+    best_row = np.argmax(fam.evidence_db, axis=0)
+    # Each family's null: its decoys' best, except where a decoy's fundamental landed on the family's own
+    # lattice h·f1 ± j·fr (|j| ≤ 4: a strongly modulated fault has many), found in its best band: such a
+    # decoy measures the family.
+    null = np.zeros(len(families))
+    tol_hz = 2.0 * env.step_hz
+    for j, f in enumerate(families):
+        f1 = fam.fundamental_hz[best_row[j], j]
+        sb = f.sideband_order * f1 / f.order if f.sideband_order else 0.0
+        lattice = np.array([h * f1 + k * shaft_hz for h in range(1, cfg.harmonics + 2) for k in range(-4, 5)]
+                           + ([h * f1 + s * sb for h in range(1, cfg.harmonics + 2) for s in (-1, 1)] if sb else []))
+        mine = kinds == f.kind
+        ev = dec.evidence_db[:, mine]
+        if fam.fundamental_db[best_row[j], j] >= kw["gate_db"]:
+            on = (np.abs(dec.fundamental_hz[:, mine, None] - lattice) <= tol_hz).any(axis=-1)
+            ev = np.where(on, 0.0, ev)
+        null[j] = float(ev.max())
+    return BandSearch(families, decoys, env.bands_hz, fam.evidence_db, dec.evidence_db, null, best_row)
+
+
+def envelope_top_hz(f_hi: float, cfg: DiagnosisConfig, resolution_hz: float, shaft_hz: float,
+                    tolerance: float | None = None) -> float:
     """Highest envelope frequency the matching reads, Hz: the (harmonics + 1)-th multiple of the highest
-    fundamental ``f_hi`` at the slip limit, plus the floor window above it (`match_family`: max(40
-    resolution bins, 0.2·f0)) and a shaft sideband."""
-    return ((cfg.harmonics + 1) * f_hi * (1 + cfg.slip_tolerance) + max(40 * resolution_hz, 0.2 * f_hi)
-            + shaft_hz)
+    fundamental ``f_hi`` at the search limit (``tolerance``, default the slip), plus the floor window above
+    it (`match_family`: max(40 resolution bins, 0.2·f0)) and a shaft sideband."""
+    tol = cfg.slip_tolerance if tolerance is None else tolerance
+    return (cfg.harmonics + 1) * f_hi * (1 + tol) + max(40 * resolution_hz, 0.2 * f_hi) + shaft_hz

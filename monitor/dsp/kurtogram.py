@@ -53,10 +53,43 @@ class Kurtogram:
     band_index: int
     band_hz: tuple[float, float]
     max_sk: float
+    envelopes: "BandEnvelopes | None" = None
 
     @property
     def center_hz(self) -> float:
         return 0.5 * (self.band_hz[0] + self.band_hz[1])
+
+
+@dataclass(frozen=True)
+class BandEnvelopes:
+    """The squared envelope spectrum of every band of the kurtogram's tree (``kurtogram_from_rfft(...,
+    envelope_hz=F)``), from the complex envelopes the spectral kurtosis is computed from.
+
+    Attributes
+    ----------
+    bands_hz : ndarray, shape (rows, 2)
+        Each band's edges in Hz.
+    levels : ndarray, shape (rows,)
+        Its tree level.
+    sk : ndarray, shape (rows,)
+        Its spectral kurtosis.
+    amplitude : ndarray, shape (rows, k)
+        |DFT| of the Hann-windowed squared envelope |c|² on the record's grid (``step_hz`` = fs/n) from
+        0 Hz: relative amplitudes (not calibrated to units: for line-to-floor ratios).
+    valid_bins : ndarray of int, shape (rows,)
+        ``amplitude`` is 0 at and above this bin: a band B wide has envelope lines below B/2 only (its |c|²
+        is sampled at ~B; what lies between B/2 and B folds back onto the noise floor below B/2, which it
+        raises by at most 3 dB at B/2 and not at all at 0 Hz).
+    step_hz : float
+        Bin spacing, fs/n.
+    """
+
+    bands_hz: np.ndarray
+    levels: np.ndarray
+    sk: np.ndarray
+    amplitude: np.ndarray
+    valid_bins: np.ndarray
+    step_hz: float
 
 
 _SIMD_ROWS = 4
@@ -125,9 +158,17 @@ def tree_levels(max_level: int) -> list[tuple[float, int]]:
 
 def kurtogram_from_rfft(
     spectrum: np.ndarray, n: int, fs: float, *, max_level: int = 7, min_bandwidth_hz: float = 0.0,
-    min_low_hz: float = 0.0,
+    min_low_hz: float = 0.0, envelope_hz: float | None = None, envelope_min_hz: float = 0.0,
 ) -> Kurtogram:
-    """Fast kurtogram from the rfft of the record (see `fast_kurtogram`); ``spectrum`` is not modified."""
+    """Fast kurtogram from the rfft of the record (see `fast_kurtogram`); ``spectrum`` is not modified.
+
+    With ``envelope_hz``, the result also carries every band's squared envelope spectrum up to that
+    frequency (`BandEnvelopes`): the band's complex envelope is already at hand for its kurtosis, one real
+    FFT of its squared magnitude more gives the spectrum in which to look for defect lines, for every band
+    at once (the targeted band selections, e.g. Smith, Borghesani, Ni & Randall, MSSP 2016, and the
+    IESFOgram, Mauricio et al., MSSP 144 (2020) 106891, choose the band by such spectra). Levels whose
+    bands hold envelope lines only below ``envelope_min_hz`` (half their width) are left out of it.
+    """
     if not (isinstance(max_level, (int, np.integer)) and 0 <= max_level <= 12):
         raise InputError(f"max_level must be an integer in 0..12, got {max_level!r}")
     half = (n - 1) // 2 + 1  # bins 0 .. below Nyquist
@@ -135,6 +176,12 @@ def kurtogram_from_rfft(
     best = (-math.inf, 0.0, 0, (0.0, 0.0))
     df = fs / n
     spec32 = np.asarray(spectrum, dtype=np.complex64)
+    k_env = None if envelope_hz is None else max(8, int(math.ceil(envelope_hz / df)) + 1)
+    env_rows: list[np.ndarray] = []
+    env_bands: list[np.ndarray] = []
+    env_levels: list[np.ndarray] = []
+    env_sk: list[np.ndarray] = []
+    env_valid: list[np.ndarray] = []
     for level, nb in tree_levels(int(max_level)):
         width_hz = 0.5 * fs / nb
         m = half // nb
@@ -159,6 +206,23 @@ def kurtogram_from_rfft(
         buf[:rows, :m] = spec32[j0 * m: nb * m].reshape(rows, m)
         c = sfft.ifft(buf, axis=1, overwrite_x=True)
         sk_rows = _spectral_kurtosis(c, rows)
+        if k_env is not None and 0.5 * width_hz >= envelope_min_hz:
+            # |c|² of each band, Hann-windowed, one real FFT: its spectrum on the record's own grid (c spans
+            # the record, so bin j is j·fs/n whatever the band's rate). Only lines below B/2 are the band's.
+            p = c[:rows].real ** 2 + c[:rows].imag ** 2
+            p -= p.mean(axis=1, keepdims=True)
+            p *= _hann32(length)
+            e = np.abs(sfft.rfft(p, axis=1))
+            # Bins past the band's half width hold folded content only: left at 0 (no line there).
+            kk = min(k_env, e.shape[1], m // 2)
+            rows_env = np.zeros((rows, k_env), dtype=np.float32)
+            rows_env[:, :kk] = e[:, :kk]
+            env_rows.append(rows_env)
+            j = np.arange(j0, nb)
+            env_bands.append(np.column_stack([j * m * df, np.minimum((j + 1) * m * df, 0.5 * fs)]))
+            env_levels.append(np.full(rows, level))
+            env_sk.append(sk_rows.astype(float))
+            env_valid.append(np.full(rows, kk, dtype=int))
         # NaN for the bands left out and any non-finite estimate; the largest finite one, the first if
         # tied, as np.nanargmax would pick it (np.nanargmax and np.concatenate cost ~25 µs a level here).
         ok = np.isfinite(sk_rows)
@@ -176,7 +240,24 @@ def kurtogram_from_rfft(
         raise InputError(
             f"no kurtogram band of at least {min_bandwidth_hz:g} Hz fits a {n}-sample record at {fs:g} Hz"
         )
-    return Kurtogram(tuple(levels), tuple(sks), tuple(widths), best[1], best[2], best[3], best[0])
+    envelopes = None
+    if k_env is not None and env_rows:
+        envelopes = BandEnvelopes(np.vstack(env_bands), np.concatenate(env_levels), np.concatenate(env_sk),
+                                  np.vstack(env_rows), np.concatenate(env_valid), df)
+    return Kurtogram(tuple(levels), tuple(sks), tuple(widths), best[1], best[2], best[3], best[0], envelopes)
+
+
+_HANN32: dict[int, np.ndarray] = {}
+
+
+def _hann32(length: int) -> np.ndarray:
+    """Periodic Hann window in float32, cached per length (one per level and record length)."""
+    w = _HANN32.get(length)
+    if w is None:
+        if len(_HANN32) > 64:
+            _HANN32.clear()
+        w = _HANN32[length] = (0.5 - 0.5 * np.cos(2.0 * np.pi * np.arange(length) / length)).astype(np.float32)
+    return w
 
 
 def fast_kurtogram(

@@ -242,3 +242,107 @@ def estimate_speed(
     prominence = score[path, np.arange(t.size)] / np.maximum(med, 1e-30)
     confidence = np.clip(1.0 - 1.0 / np.maximum(prominence, 1.0), 0.0, 1.0)
     return SpeedProfile(t_s=t, shaft_hz=speed, confidence=confidence, method="tacholess")
+
+
+@dataclass(frozen=True)
+class CombSpeed:
+    """The shaft speed found from the comb of its harmonics in a spectrum (`shaft_comb_speed`).
+
+    Attributes
+    ----------
+    hz : float
+        The comb's fundamental if one was found, else the nominal speed.
+    nominal_hz : float
+        The speed the search was centred on (nameplate, set point).
+    found : bool
+        A clear comb: at least half of the harmonics stand ``line_db`` above their floor and their mean
+        (each clipped to [0, ``cap_db``]) reaches ``min_mean_db``.
+    mean_db : float
+        That mean at the best fundamental.
+    present, harmonics : int
+        Harmonics above ``line_db``, of how many scored.
+    runner_up_hz, runner_up_db : float
+        The best comb more than 1 % away from the best one, and its mean: how distinct the speed is.
+    search : float
+        Relative half-width of the search.
+    """
+
+    hz: float
+    nominal_hz: float
+    found: bool
+    mean_db: float
+    present: int
+    harmonics: int
+    runner_up_hz: float
+    runner_up_db: float
+    search: float
+
+    def to_json(self) -> dict:
+        return {"hz": self.hz, "nominal_hz": self.nominal_hz, "found": self.found,
+                "mean_db": round(self.mean_db, 2), "present": self.present, "harmonics": self.harmonics,
+                "runner_up_hz": round(self.runner_up_hz, 4), "runner_up_db": round(self.runner_up_db, 2),
+                "search": self.search}
+
+
+def shaft_comb_speed(magnitude: np.ndarray, floor: np.ndarray, df: float, nominal_hz: float, *,
+                     search: float = 0.08, harmonics: int = 8, line_db: float = 9.54, cap_db: float = 20.0,
+                     min_mean_db: float = 6.0) -> CombSpeed:
+    """The shaft speed within ``nominal_hz·(1 ± search)`` from the comb of its harmonics in a spectrum.
+
+    Every rotating machine shows lines at the harmonics of its shaft speed (unbalance, misalignment,
+    looseness: Randall, *Vibration-based Condition Monitoring*, Wiley 2011, §2.2), and a comb of several
+    of them fixes the speed far better than any one line: the scale s of ``nominal·s`` is scanned on a
+    grid on which the highest harmonic moves by half a bin, and scored by the mean over the harmonics of
+    each one's SNR in dB (the largest bin within ±1 bin of h·s·nominal against ``floor``), clipped to
+    [0, ``cap_db``]. The clip keeps a few strong lines of something else (a bearing's varying-compliance
+    line and its harmonics, mains hum) from making a comb of their own: a comb must be *broad* — at least
+    half of the harmonics ``line_db`` (3× in amplitude) above their floor.
+
+    Parameters
+    ----------
+    magnitude, floor : ndarray, shape (k,)
+        |rfft| of the record and its robust floor (`monitor.dsp.peaks.floor_curve`), bins of ``df`` Hz.
+    nominal_hz : float
+        The given (nominal) speed, Hz.
+    search : float
+        Relative half-width of the search (0.08: a nameplate or set point a few per cent off).
+
+    Returns
+    -------
+    CombSpeed
+        ``found`` False: no clear comb; ``hz`` is then the nominal speed.
+    """
+    if not (np.isfinite(nominal_hz) and nominal_hz > 0 and 0 <= search < 0.5 and df > 0):
+        raise InputError(f"comb search needs a positive speed and 0 <= search < 0.5, got {nominal_hz!r}, {search!r}")
+    mag = np.asarray(magnitude, dtype=float)
+    fl = np.asarray(floor, dtype=float)
+    top = mag.size - 2
+    hmax = int(min(harmonics, (top * df * 0.9) // (nominal_hz * (1 + search))))
+    if hmax < 2:
+        return CombSpeed(float(nominal_hz), float(nominal_hz), False, 0.0, 0, max(hmax, 0), float(nominal_hz),
+                         0.0, float(search))
+    h = np.arange(1, hmax + 1, dtype=float)
+    n_grid = max(3, int(2 * np.ceil(search * nominal_hz * hmax / (0.5 * df))) + 1)
+    scales = np.linspace(1.0 - search, 1.0 + search, n_grid)
+    pos = np.clip(np.rint(np.outer(scales, h) * nominal_hz / df).astype(int), 1, top)
+    a3 = np.maximum(np.maximum(mag[pos], mag[pos - 1]), mag[pos + 1])
+    with np.errstate(divide="ignore", invalid="ignore"):
+        db = 20.0 * np.log10(np.maximum(a3 / fl[pos], 1e-12))
+    db = np.where(np.isfinite(db), db, 0.0)
+    clipped = np.clip(db, 0.0, cap_db)
+    score = clipped.mean(axis=1)
+    best_score = float(score.max())
+    # The ±1-bin max makes the score flat over a plateau of scales: take its centre.
+    plateau = np.flatnonzero(score >= best_score - 1e-9)
+    b = int(plateau[plateau.size // 2])
+    present = int(np.sum(db[b] >= line_db))
+    far = np.abs(scales - scales[b]) > 0.01
+    if far.any():
+        r = int(np.argmax(np.where(far, score, -np.inf)))
+        runner_hz, runner_db = float(scales[r] * nominal_hz), float(score[r])
+    else:
+        runner_hz, runner_db = float(nominal_hz), 0.0
+    found = present >= (hmax + 1) // 2 and best_score >= min_mean_db
+    hz = float(scales[b] * nominal_hz) if found else float(nominal_hz)
+    return CombSpeed(hz, float(nominal_hz), bool(found), best_score, present, hmax, runner_hz, runner_db,
+                     float(search))

@@ -14,6 +14,8 @@ order of magnitude (a convention, not a physical amplitude: the spectrum shape i
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from scipy import fft as sfft
 
@@ -113,4 +115,81 @@ def remove_shaft_harmonics_rfft(
     with np.errstate(invalid="ignore", divide="ignore"):
         scale = np.where(edit, level[:, None] / np.maximum(m, np.finfo(float).tiny), 1.0)
     out[idx[edit]] = spectrum[idx[edit]] * scale[edit]
+    return out
+
+
+def remove_discrete_lines_rfft(
+    spectrum: np.ndarray, n: int, fs: float, *, low_hz: float,
+    keep_spacings_hz: tuple[tuple[float, float], ...] = (), shaft_spacing_hz: tuple[float, float] | None = None,
+    threshold: float = 4.5, floor: np.ndarray | None = None,
+) -> np.ndarray:
+    """Edit the discrete lines above ``low_hz`` out of an rfft, except the combs a bearing fault makes.
+
+    A bearing fault is cyclostationary: the impacts come at a rate that wanders by a per cent or two
+    (slip), so around the resonance they excite — tens of harmonics up — its spectrum is continuous.
+    Discrete lines there come from something else: an inverter's switching carrier and its sidebands
+    (a VFD's ~8 kHz forest), gear-mesh harmonics and their shaft sidebands, electrical tones. Their
+    sidebands beat in the squared envelope into lines at the sideband spacing, which is a shaft rate,
+    and on a bearing whose defect orders are near integers those lines sit inside the defect families'
+    windows. Removing them is the "discrete frequency noise removal" of Randall & Antoni (MSSP 25 (2011)
+    485, §3.3), here by editing: each bin above ``low_hz`` that stands more than ``threshold`` times above
+    the floor is brought down to the floor, phase kept.
+
+    A strictly periodic fault (no slip: a simulation, or a very stable machine) is a comb of discrete
+    lines spaced by its defect frequency: a line with another line at a spacing inside any of the windows
+    ``keep_spacings_hz`` (the defect families' search windows, `monitor.dsp.families.fundamental_window`,
+    which stop short of the shaft harmonics) is kept, so such a comb survives — unless it also has a
+    neighbour at a shaft-like spacing (``shaft_spacing_hz``, the range the shaft speed was searched in):
+    then it belongs to a forest of shaft sidebands (an inverter carrier's, a mesh's), whose every third or
+    fifth line is spaced like a defect whose order is near an integer.
+
+    Parameters
+    ----------
+    spectrum : ndarray, shape (n//2 + 1,), complex
+        rfft of the record (not modified).
+    floor : ndarray, shape (n//2 + 1,), optional
+        Robust floor of ``|spectrum|`` (`monitor.dsp.peaks.floor_curve`); default blocks of 48 bins.
+    """
+    df = fs / n
+    mag = np.abs(spectrum)
+    if floor is None:
+        from monitor.dsp.peaks import floor_curve
+
+        floor = floor_curve(mag, 48)
+    top = (n - 1) // 2
+    i0 = max(1, int(math.ceil(low_hz / df)))
+    if i0 >= top:
+        return spectrum.copy()
+    seg = mag[i0: top + 1]
+    fl = np.asarray(floor)[i0: top + 1]
+    # A line: above the threshold and the largest of its ±1 bins (its Hann-free leakage is edited with it).
+    over = seg > threshold * fl
+    if not over.any():
+        return spectrum.copy()
+    idx = np.flatnonzero(over) + i0
+    peaks = idx[(mag[idx] >= mag[np.maximum(idx - 1, 0)]) & (mag[idx] >= mag[np.minimum(idx + 1, top)])]
+    keep = np.zeros(peaks.size, dtype=bool)
+    if peaks.size > 1 and keep_spacings_hz:
+        f = peaks * df
+        for s_lo, s_hi in keep_spacings_hz:
+            if not 0 < s_lo < s_hi:
+                continue
+            for a, b in ((s_lo, s_hi), (-s_hi, -s_lo)):
+                lo = np.searchsorted(f, f + a - 1.5 * df, side="left")
+                hi = np.searchsorted(f, f + b + 1.5 * df, side="right")
+                keep |= hi > lo
+    if peaks.size > 1 and shaft_spacing_hz is not None:
+        f = peaks * df
+        s_lo, s_hi = shaft_spacing_hz
+        forest = np.zeros(peaks.size, dtype=bool)
+        for a, b in ((s_lo, s_hi), (-s_hi, -s_lo)):
+            forest |= (np.searchsorted(f, f + b + 1.5 * df, side="right")
+                       > np.searchsorted(f, f + a - 1.5 * df, side="left"))
+        keep &= ~forest
+    drop = peaks[~keep]
+    out = spectrum.copy()
+    edit = np.unique(np.concatenate([drop - 1, drop, drop + 1]))
+    edit = edit[(edit >= i0) & (edit <= top)]
+    edit = edit[mag[edit] > np.asarray(floor)[edit]]
+    out[edit] = spectrum[edit] * (np.asarray(floor)[edit] / mag[edit])
     return out

@@ -227,6 +227,8 @@ class FaultClassifier(ClassifierMixin, BaseEstimator):
         self.train_median_ = np.median(Xs, axis=0)
         q75, q25 = np.percentile(Xs, [75, 25], axis=0)
         self.train_scale_ = np.maximum((q75 - q25) / 1.349, 1e-9)
+        self.novelty_reference_, self.novelty_threshold_ = _novelty_reference(
+            (Xs - self.train_median_) / self.train_scale_, groups, self.random_state)
         folds = _folds(y, groups, self.cv, self.random_state)
         base = make_pipeline(self.kind, self.random_state)
         grid = GRIDS[self.kind] if self.grid is None else self.grid
@@ -258,6 +260,11 @@ class FaultClassifier(ClassifierMixin, BaseEstimator):
         X = _validated(self, X, self.columns_)
         z = np.abs(np.median(X[:, self.columns_], axis=0) - self.train_median_) / self.train_scale_
         return float(np.mean(z > sigma))
+
+    def novelty(self, X) -> float:
+        """How far a record's windows lie from the training data (`novelty_ratio`); > 1: out of domain."""
+        check_is_fitted(self)
+        return novelty_ratio(self, X)
 
     def predict_proba(self, X) -> np.ndarray:
         """Calibrated class probabilities, shape (n_samples, n_classes), columns in ``classes_`` order."""
@@ -317,6 +324,11 @@ class EnsembleClassifier(ClassifierMixin, BaseEstimator):
         check_is_fitted(self)
         return self.members_[0].out_of_range_fraction(X, sigma)
 
+    def novelty(self, X) -> float:
+        """`FaultClassifier.novelty` of the first member (all share the training rows)."""
+        check_is_fitted(self)
+        return novelty_ratio(self.members_[0], X)
+
     def member_proba(self, X) -> dict[str, np.ndarray]:
         """Each member's probabilities (columns in ``classes_`` order), by kind."""
         check_is_fitted(self)
@@ -331,3 +343,60 @@ class EnsembleClassifier(ClassifierMixin, BaseEstimator):
     def predict(self, X) -> np.ndarray:
         check_is_fitted(self)
         return self.classes_[np.argmax(self.predict_proba(X), axis=1)]
+
+
+#: Neighbours of the novelty test, and the reference set's size.
+NOVELTY_K = 5
+NOVELTY_REFERENCE = 1500
+#: A record is out of domain when its windows' median distance to their k-th nearest training window
+#: exceeds this quantile of the training windows' own distances to *other recordings'* windows.
+NOVELTY_QUANTILE = 0.99
+
+
+def _novelty_reference(Z: np.ndarray, groups: np.ndarray | None, random_state: int) -> tuple[np.ndarray, float]:
+    """A subsample of the (robustly scaled) training windows and the novelty threshold (`novelty_ratio`).
+
+    The threshold is the ``NOVELTY_QUANTILE`` of each reference window's distance to its ``NOVELTY_K``-th
+    nearest window *of another recording* (its own recording's overlapping windows would make every
+    training window look typical): the distance at which a window of a recording never seen is still
+    like the training data.
+    """
+    rng = np.random.default_rng(random_state)
+    idx = rng.choice(Z.shape[0], size=min(NOVELTY_REFERENCE, Z.shape[0]), replace=False)
+    ref = np.asarray(Z[idx], dtype=np.float32)
+    g = None if groups is None else np.asarray(groups)[idx]
+    d = _pairwise(ref, ref)
+    if g is not None:
+        d[g[:, None] == g[None, :]] = np.inf
+    else:
+        np.fill_diagonal(d, np.inf)
+    k = min(NOVELTY_K, max(1, ref.shape[0] - 1))
+    kth = np.partition(d, k - 1, axis=1)[:, k - 1]
+    kth = kth[np.isfinite(kth)]
+    threshold = float(np.quantile(kth, NOVELTY_QUANTILE)) if kth.size else float("inf")
+    return ref, max(threshold, 1e-6)
+
+
+def _pairwise(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Euclidean distances between the rows of a and b, shape (len(a), len(b))."""
+    aa = np.einsum("ij,ij->i", a, a)[:, None]
+    bb = np.einsum("ij,ij->i", b, b)[None, :]
+    return np.sqrt(np.maximum(aa + bb - 2.0 * (a @ b.T), 0.0))
+
+
+def novelty_ratio(model, X) -> float:
+    """Median over a record's windows of the distance to the ``NOVELTY_K``-th nearest training window (in
+    the training features' robust scale), over the training threshold (`_novelty_reference`): 1 is the
+    edge of the training data; a machine unlike any trained on lies well above it (k-NN novelty: Breunig
+    et al. 2000; the distance-to-training-set test of Angiulli & Pizzuti 2002). NaN features count as the
+    training median. ``model``: a fitted `FaultClassifier` (or a loaded copy of one)."""
+    ref = getattr(model, "novelty_reference_", None)
+    if ref is None:
+        return 0.0  # an artifact from before the novelty test: no opinion
+    X = np.asarray(X, dtype=float)
+    Z = (X[:, model.columns_] - model.train_median_) / model.train_scale_
+    Z = np.where(np.isfinite(Z), Z, 0.0).astype(np.float32)
+    d = _pairwise(Z, ref)
+    k = min(NOVELTY_K, ref.shape[0])
+    kth = np.partition(d, k - 1, axis=1)[:, k - 1]
+    return float(np.median(kth) / model.novelty_threshold_)

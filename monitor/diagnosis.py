@@ -167,6 +167,8 @@ class BandSearch:
     families, decoys : tuple of FamilySpec
     bands_hz : ndarray, shape (rows, 2)
     evidence_db : ndarray, shape (rows, families)
+    fundamental_db : ndarray, shape (rows, families)
+        SNR (dB) of each family's fundamental in each band.
     decoy_db : ndarray, shape (rows, decoys)
     null_db : ndarray, shape (families,)
         The best decoy of each family's structure over all bands: what the search reaches on nothing.
@@ -178,6 +180,7 @@ class BandSearch:
     decoys: tuple[FamilySpec, ...]
     bands_hz: np.ndarray
     evidence_db: np.ndarray
+    fundamental_db: np.ndarray
     decoy_db: np.ndarray
     null_db: np.ndarray
     best_row: np.ndarray
@@ -294,6 +297,16 @@ class EnvelopeAssessor:
             evidence.extend(_as_evidence(fe.match, label, cfg.line_snr) if fe.match.harmonics else [])
         notes["chosen"] = chosen
         notes["detected"] = sorted(detected, key=lambda k: -detected[k])
+        # Faults with a line family of their own, if weaker than a detection: a gated fundamental, half the
+        # detection level of evidence (in an exact spectrum or in the band search) and above the decoys. A learned part may re-rank a detected fault
+        # towards one of these (fusion: `fuse`), never towards a fault with no line at all.
+        gate_db = 20.0 * math.log10(cfg.gate_snr)
+        search_gated = {f.name: float(search.fundamental_db[search.best_row[j], j]) >= gate_db
+                        for j, f in enumerate(search.families)}
+        search_db = dict(zip(names, search.best_db.tolist()))
+        notes["supported"] = sorted(label for label, fams in LABEL_FAMILIES.items() if label in detected or any(
+            sig[f] >= 0 and ((best[f][0].gated and best[f][0].evidence_db >= 0.5 * cfg.detect_db)
+                             or (search_gated[f] and search_db[f] >= 0.5 * cfg.detect_db)) for f in fams))
         if not pinned and len(detected) > 1:
             # Without a shaft comb each family found its own speed; two that disagree leave the fault open.
             speeds = {}
@@ -472,14 +485,26 @@ def _as_evidence(m: FamilyMatch, fault: str, line_snr: float) -> list[Evidence]:
     ]
 
 
-def fuse(assessments: Sequence[Assessment], weights: Sequence[float]) -> dict[str, float]:
-    """Softmax of the weighted sum of per-fault log-odds, with healthy as the 0 reference."""
+def fuse(assessments: Sequence[Assessment], weights: Sequence[float],
+         candidates: Sequence[str] | None = None) -> dict[str, float]:
+    """Softmax of the weighted sum of per-fault log-odds, with healthy as the 0 reference.
+
+    ``candidates``: the faults the first assessment (the envelope: physics) gives a line family of their
+    own (`EnvelopeAssessor` notes ``supported``, when it detected a fault at all; else none). Every other
+    assessment may add to a candidate's log-odds either way, but to any other fault only a negative
+    amount: a learned part can re-rank the faults the physics supports, or make a fault less likely,
+    never make a fault out of a record with no line of it. None: no such rule (a plain sum).
+    """
     total = {k: 0.0 for k in FAULTS}
-    for a, w in zip(assessments, weights):
+    allowed = None if candidates is None else set(candidates)
+    for i, (a, w) in enumerate(zip(assessments, weights)):
         for k, v in a.scores.items():
             if k not in total:
                 raise InputError(f"assessor {a.assessor} scored unknown fault {k!r}")
-            total[k] += w * v
+            c = w * v
+            if i > 0 and allowed is not None and k not in allowed:
+                c = min(c, 0.0)
+            total[k] += c
     logits = {"healthy": 0.0, **total}
     top = max(logits.values())
     ex = {k: math.exp(v - top) for k, v in logits.items()}
@@ -559,12 +584,13 @@ def diagnose_signal(
     env = EnvelopeAssessor()
     all_assessors: list[Assessor] = [env, *assessors]
     results = [a(ctx) for a in all_assessors]
-    probs = fuse(results, [getattr(a, "weight", 1.0) for a in all_assessors])
+    env_notes = results[0].notes
+    candidates = env_notes["supported"] if env_notes.get("detected") else []
+    probs = fuse(results, [getattr(a, "weight", 1.0) for a in all_assessors], candidates)
     fault = max(probs, key=probs.get)
     for a in all_assessors[1:]:
         versions[a.name] = a.version
     evidence = sorted((e for r in results for e in r.evidence if e.fault == fault), key=lambda e: -e.snr)
-    env_notes = results[0].notes
     best = max((e for r in results for e in r.evidence), key=lambda e: e.snr, default=None)
     if best is not None:
         prov["strongest_line"] = f"{best.name} {best.found_hz:.1f} Hz {best.snr_db:.1f} dB"
@@ -744,6 +770,9 @@ def search_bands(kg: Kurtogram, geometry: BearingGeometry, shaft_hz: float, cfg:
         snr_db /= np.maximum(floor, np.float32(1e-30))
         np.log10(snr_db, out=snr_db)
         snr_db *= 20.0
+    # Past a narrow band's half width the spectrum is 0 (monitor.dsp.kurtogram.BandEnvelopes), and a block
+    # straddling that edge has a floor of 0: no line can be judged there.
+    snr_db[floor <= 0] = 0.0
     if pinned:
         mask = shaft_mask_bins(amp.shape[1], env.step_hz, shaft_hz, env.step_hz, accuracy=cfg.shaft_mask_accuracy,
                                combs_hz=combs_hz)
@@ -772,7 +801,8 @@ def search_bands(kg: Kurtogram, geometry: BearingGeometry, shaft_hz: float, cfg:
             on = (np.abs(dec.fundamental_hz[:, mine, None] - lattice) <= tol_hz).any(axis=-1)
             ev = np.where(on, 0.0, ev)
         null[j] = float(ev.max())
-    return BandSearch(families, decoys, env.bands_hz, fam.evidence_db, dec.evidence_db, null, best_row)
+    return BandSearch(families, decoys, env.bands_hz, fam.evidence_db, fam.fundamental_db, dec.evidence_db, null,
+                      best_row)
 
 
 def envelope_top_hz(f_hi: float, cfg: DiagnosisConfig, resolution_hz: float, shaft_hz: float,

@@ -113,10 +113,14 @@ class ClassifierAssessor:
         names = feature_names_read(model) if hasattr(model, "columns_") or hasattr(model, "members_") else None
         self.feature_groups = groups_of(names) if names else FEATURE_GROUPS
 
-    def out_of_range(self, X: np.ndarray) -> tuple[bool, float]:
-        """(out of range?, fraction of features beyond `OOR_SIGMA` training s.d.) of a record's windows."""
+    def out_of_range(self, X: np.ndarray) -> tuple[bool, float, float]:
+        """(out of domain?, fraction of features beyond `OOR_SIGMA` training s.d., novelty ratio) of a
+        record's windows. Out of domain: more than `OOR_FRACTION` of the features out of range, or the
+        windows farther from the training windows than training windows of other recordings are from
+        each other (`models.classifiers.novelty_ratio` > 1): a machine the classifier has not seen."""
         frac = float(self.model.out_of_range_fraction(X, OOR_SIGMA))
-        return frac > OOR_FRACTION, frac
+        nov = float(self.model.novelty(X)) if hasattr(self.model, "novelty") else 0.0
+        return frac > OOR_FRACTION or nov > 1.0, frac, nov
 
     def __call__(self, ctx: AnalysisContext) -> Assessment:
         from models.training import Recording, recording_verdicts, window_length_s, windows_of
@@ -140,14 +144,16 @@ class ClassifierAssessor:
         except InputError as exc:
             return Assessment(assessor=self.name, version=self.version, scores={},
                               notes={"applicable": False, "reasons": [str(exc)]})
-        oor, frac = self.out_of_range(X)
+        oor, frac, nov = self.out_of_range(X)
         notes["out_of_range_fraction"] = round(frac, 3)
+        notes["novelty"] = round(nov, 3)
         # Features of a window shorter than the training one have a coarser resolution than the model saw.
         notes["window_s"] = round(w_s, 3)
         notes["window_s_trained"] = want
         if oor:
-            notes.update(applicable=False, out_of_range=True,
-                         reasons=[f"{frac:.0%} of the features lie > {OOR_SIGMA:g} s.d. outside the training data"])
+            why = (f"{frac:.0%} of the features lie > {OOR_SIGMA:g} s.d. outside the training data" if frac > OOR_FRACTION
+                   else f"its windows lie {nov:.1f}x farther from the training windows than those do from each other")
+            notes.update(applicable=False, out_of_range=True, reasons=[why])
             return Assessment(assessor=self.name, version=self.version, scores={}, notes=notes)
         classes = [str(c) for c in self.model.classes_]
         members = self.model.member_proba(X) if hasattr(self.model, "member_proba") else None
@@ -230,24 +236,42 @@ def fused_diagnosis(
     if d.fault == "unknown":  # a sensor problem: nothing to fuse
         return d
     notes = d.provenance.get("assessor_notes", {})
+    env_notes = notes.get("envelope", {})
+    supported = set(env_notes.get("supported", [])) if env_notes.get("detected") else set()
     per_part = {name: _part_probabilities(sc) for name, sc in d.provenance.get("assessor_scores", {}).items() if sc}
     confident = {name: max(p, key=p.get) for name, p in per_part.items() if max(p.values()) >= DISAGREE_P}
-    # Only a contradiction between *faults* is one: healthy against a fault is the detection question the
-    # summed evidence answers — and must, because the envelope cannot tell an outer-race spall from the
-    # healthy varying-compliance line (BPFO = VC for a stationary outer race; PAPER.md §2), which is
-    # exactly where the response surface is meant to overrule it (issue 4).
-    labels = {lab for lab in confident.values() if lab != "healthy"}
+    # A contradiction is between faults the physics supports: two parts each sure of a different one.
+    # Healthy against a fault is the detection question the summed evidence answers (the envelope cannot
+    # tell an outer-race spall from the healthy varying-compliance line: BPFO = VC, PAPER.md §2 — the
+    # response surface overrules it there), and a learned part sure of a fault with no line of its own
+    # has no say (`monitor.diagnosis.fuse`).
+    labels = {lab for lab in confident.values() if lab in supported}
+    # A learned part sure of a fault the physics gives no line of, on a record where the physics found
+    # another fault: neither can be trusted to name the fault (the envelope may read the lines of another
+    # part: CWRU's ball records show race lines; the classifier may be outside what it knows).
+    unsupported = {n: lab for n, lab in confident.items()
+                   if n != "envelope" and lab not in supported and lab != "healthy" and lab != d.fault}
     confident = {n: lab for n, lab in confident.items() if lab in labels}
     reason = None
-    if len(labels) > 1:
+    if env_notes.get("speed_ambiguous") and d.fault != "healthy":
+        reason = f"speed ambiguous: {env_notes['speed_ambiguous']} (no shaft comb fixed the speed)"
+    elif len(labels) > 1:
         reason = "parts disagree: " + ", ".join(f"{n} says {lab} ({per_part[n][lab]:.2f})"
                                               for n, lab in confident.items())
+    elif unsupported and d.fault != "healthy":
+        n, lab = next(iter(unsupported.items()))
+        lines = ", ".join(f"{e.name} {e.snr_db:.1f} dB" for e in d.evidence[:3])
+        reason = (f"parts disagree: the envelope finds {d.fault.replace('_', ' ')} lines ({lines}), the {n} says "
+                  f"{lab.replace('_', ' ')} ({per_part[n][lab]:.2f}) and no {lab.replace('_', ' ')} line family "
+                  f"stands above its decoys")
     clf_notes = notes.get("classifier", {})
-    if reason is None and "classifier" in parts and clf_notes.get("out_of_range") and d.confidence < DECISIVE_P:
+    if (reason is None and "classifier" in parts and clf_notes.get("out_of_range") and d.fault != "healthy"
+            and d.confidence < DECISIVE_P):
         reason = "out of the classifier's range (" + "; ".join(clf_notes.get("reasons", [])) + \
                  f") and the other parts are not decisive ({d.fault} at {d.confidence:.2f})"
     update: dict[str, Any] = {"provenance": {**d.provenance, "fusion": {
-        "parts": list(parts), "part_probabilities": per_part, "disagree_p": DISAGREE_P, "decisive_p": DECISIVE_P}}}
+        "parts": list(parts), "part_probabilities": per_part, "physics_supports": sorted(supported),
+        "disagree_p": DISAGREE_P, "decisive_p": DECISIVE_P}}}
     env = per_part.get("envelope")
     if reason is None and env and max(env, key=env.get) != d.fault:
         # The envelope's own words describe its own verdict: say who overruled it, and with what.
@@ -258,4 +282,3 @@ def fused_diagnosis(
         update.update(fault="unknown", confidence=1.0 - max(d.probabilities.values()) if d.probabilities else 0.0,
                       reason=reason, severity="unknown")
     return d.model_copy(update=update)
-

@@ -1,4 +1,9 @@
-"""`bearing-monitor diagnose`: which part of the bearing is faulty in a recording, how sure, and why."""
+"""`bearing-monitor diagnose`: which part of the bearing is faulty in a recording, how sure, and why.
+
+Exit status: 0 when the file was read and a verdict printed — ``healthy``, a fault, or ``unknown`` with its
+reason (a flat or clipped sensor, parts that disagree, a speed the lines cannot settle); 2 for bad input
+(a file that cannot be read, a missing or wrong argument), with a one-line error on stderr.
+"""
 from __future__ import annotations
 
 import argparse
@@ -53,13 +58,12 @@ def run(args: argparse.Namespace) -> int:
                       tacho=None if tacho is None else tacho.samples, tacho_fs=None if tacho is None else tacho.fs,
                       pulses_per_rev=args.ppr, provenance={"source": rec.source, "channel": rec.channel},
                       constant_path=lambda *a, **kw: analyse_window(*a, units=units, **kw))
-    if d.fault == "unknown":
-        # A flat or clipped sensor is a problem with the input, not a verdict on the bearing.
-        raise InputError(f"{args.path} [{rec.channel}]: {d.reason}")
     scan = None
     if args.band_scan:
         from monitor.bandscan import band_scan
 
+        if d.fault == "unknown" and d.shaft_hz is None:
+            raise InputError(f"--band-scan: {args.path} [{rec.channel}]: {d.reason}")
         if "order_domain" in d.provenance:
             raise InputError("--band-scan needs a constant speed; this record was analysed in the order domain")
         scan = band_scan(rec.samples, rec.fs, geometry, d.shaft_hz_given)
@@ -75,18 +79,21 @@ def run(args: argparse.Namespace) -> int:
 def scan_text(scan) -> str:
     """The band scan for people: each family's best band against the decoys' best."""
     rows = [(b.family, f"{b.band_hz[0]:.0f}-{b.band_hz[1]:.0f}", f"{b.evidence_db:.1f}", f"{b.fundamental_snr_db:.1f}",
-             "yes" if b.evidence_db > scan.decoy_db else "no", f"{b.strongest_in}/{len(scan.bands_hz)}")
+             f"{b.null_db:.1f}", f"{b.strongest_in}/{len(scan.bands_hz)}")
             for b in scan.best]
-    return (f"band scan ({len(scan.bands_hz)} bands; decoy families reach {scan.decoy_db:.1f} dB):\n"
-            + table(rows, ["family", "best band Hz", "evidence dB", "fundamental dB", "above decoys",
+    return (f"band scan ({len(scan.bands_hz)} bands of the kurtogram's tree; {len(scan.decoy_orders)} decoy families):\n"
+            + table(rows, ["family", "best band Hz", "evidence dB", "fundamental dB", "decoys reach dB",
                            "strongest in"]))
 
 
 def summary(d, header: str) -> str:
-    """Short text for people: verdict, speed, band, the evidence table."""
+    """Short text for people: verdict, speed and how it was found, band, the evidence table."""
+    if d.shaft_hz is None:  # a sensor problem: nothing was analysed
+        return "\n".join([header, f"verdict: {d.fault}", d.reason])
+    speed = (d.provenance.get("speed") or {}).get("source", "")
     lines = [header, f"verdict: {d.fault} (confidence {d.confidence:.2f}, severity {d.severity})",
-             f"shaft {d.shaft_hz:.4g} Hz (given {d.shaft_hz_given:.4g} Hz); demodulated "
-             f"{d.band_hz[0]:.0f}-{d.band_hz[1]:.0f} Hz", d.reason]
+             f"shaft {d.shaft_hz:.4g} Hz (given {d.shaft_hz_given:.4g} Hz{'; ' + speed if speed else ''})",
+             f"demodulated {d.band_hz[0]:.0f}-{d.band_hz[1]:.0f} Hz", d.reason]
     parts = (d.provenance.get("fusion") or {}).get("part_probabilities") or {}
     if parts:
         said = []

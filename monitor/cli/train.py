@@ -24,8 +24,26 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     add_data_arguments(p)
     p.add_argument("-o", "--output", default=None,
                    help="artifact path stem (default: the shipped models/artifacts/fault_classifier)")
+    p.add_argument("--evaluation", default=None, metavar="EVAL.json",
+                   help="the `bearing-monitor evaluate --json` output of this configuration: its "
+                        "leave-one-machine-out figures go into the model card")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=run)
+
+
+def lomo_figures(evaluation: dict) -> dict:
+    """The leave-one-machine-out figures of an `evaluate --json` output, for a model card: per held-out
+    machine, what it was trained on and, for the classifier alone and each fused configuration, the
+    false alarms on healthy recordings, the recordings right, per class and the missed faults."""
+    out = {}
+    for held, res in evaluation.get("leave_one_machine_out", {}).items():
+        def fig(v: dict) -> dict:
+            return {k: v[k] for k in ("false_alarms", "healthy_n", "correct", "n", "per_class", "missed", "faulty_n",
+                                      "macro_f1")}
+
+        out[held] = {"trained_on": res["trained_on"], "classifier": fig(res["classifier"]),
+                     "fused": {k: fig(v) for k, v in res["fused"].items()}}
+    return out
 
 
 def add_data_arguments(p: argparse.ArgumentParser, *, data_default: list[str] | None = None) -> None:
@@ -33,9 +51,10 @@ def add_data_arguments(p: argparse.ArgumentParser, *, data_default: list[str] | 
     p.add_argument("--rig", type=int, default=400, metavar="N",
                    help="rig recordings of the randomised design (default 400; 0 for none)")
     p.add_argument("--seed", type=int, default=0, help="seed of the rig design (default 0)")
-    p.add_argument("--data", action="append", default=data_default, metavar="DIR",
-                   help="labelled recordings: DIR/manifest.csv (repeatable)")
-    p.add_argument("--bearing", default="6205", help="bearing of the --data recordings (default 6205)")
+    p.add_argument("--data", action="append", default=data_default, metavar="DIR[:BEARING]",
+                   help="labelled recordings: DIR/manifest.csv, of the bearing after the colon (default "
+                        "--bearing); repeatable, e.g. --data ../shared/data/cwru --data ../shared/data/uestc:6204")
+    p.add_argument("--bearing", default="6205", help="bearing of the --data recordings that name none (default 6205)")
     p.add_argument("--kinds", default="svm,mlp,forest", help="classifiers of the ensemble (default all three)")
     p.add_argument("--features", default="envelope",
                    help="feature set: envelope, envelope+time, dimensionless, all (default envelope)")
@@ -49,6 +68,14 @@ def add_data_arguments(p: argparse.ArgumentParser, *, data_default: list[str] | 
 
 def progress(msg: str) -> None:
     print(f"[train] {msg}", file=sys.stderr, flush=True)
+
+
+def data_spec(spec: str, default_bearing: str) -> tuple[Path, str]:
+    """``DIR`` or ``DIR:BEARING`` → (the folder, the bearing of its recordings)."""
+    root, sep, bearing = str(spec).rpartition(":")
+    if not sep or not root or "/" in bearing:
+        return Path(spec), default_bearing
+    return Path(root), bearing
 
 
 def load_manifest(root: Path, bearing: str, *, prog=progress) -> list:
@@ -85,7 +112,7 @@ def build_datasets(args: argparse.Namespace, prog=progress):
         prog(f"rig: {len(recs)} recordings, {len(rig)} windows in {time.perf_counter() - t0:.1f} s")
     real = []
     for d in args.data or []:
-        recs = load_manifest(Path(d), args.bearing, prog=prog)
+        recs = load_manifest(*data_spec(d, args.bearing), prog=prog)
         real.append(dataset_from_recordings(recs, window_s=args.window_s, hop_s=args.hop_s, progress=prog))
     return rig, real
 
@@ -127,12 +154,24 @@ def run(args: argparse.Namespace) -> int:
         "windows": {"window_s": args.window_s if args.window_s else "max(1 s, 4/FTF)",
                     "hop_s_recordings": args.hop_s},
         "split": "cross-validation folds by recording (GroupKFold); calibration on the same folds",
-        "acknowledgement": "Case Western Reserve University Bearing Data Center" if args.data else None,
+        "acknowledgement": ("Case Western Reserve University Bearing Data Center; UESTC bearing dataset (C. Liu et "
+                            "al., IEEE Sensors J., doi:10.1109/JSEN.2025.3635217)") if args.data else None,
     }
     metrics = {"cv_macro_f1_by_recording_folds": {m.kind: m.cv_score_ for m in model.members_},
                "fit_seconds": round(fit_s, 1)}
+    if args.evaluation:
+        import json
+
+        try:
+            evaluation = json.loads(Path(args.evaluation).read_text())
+        except (OSError, ValueError) as exc:
+            raise InputError(f"--evaluation {args.evaluation}: {exc}") from None
+        metrics["leave_one_machine_out"] = lomo_figures(evaluation)
+        metrics["evaluation_command"] = ("bearing-monitor evaluate " + " ".join(evaluation.get("data_dirs", []))).strip()
     card = save_classifier(model, out, data=data, metrics=metrics,
-                           notes="See docs/classifiers.md for the sim-to-real and leave-one-file-out evaluation.")
+                           notes="Judged by machine: see metrics.leave_one_machine_out and docs/classifiers.md. "
+                                 "In the fused verdict the classifier re-ranks faults the envelope supports; it "
+                                 "never makes a fault of a record with no line family (monitor.diagnosis.fuse).")
     summary = {"artifact": str(card), "windows": len(train), "classes": [str(c) for c in model.classes_],
                "features": args.features, "kinds": [m.kind for m in model.members_],
                "cv_macro_f1": metrics["cv_macro_f1_by_recording_folds"], "fit_s": round(fit_s, 1)}

@@ -47,6 +47,8 @@ log = logging.getLogger("bearing_monitor.daemon")
 
 Analyse = Callable[..., Any]
 _STOP = object()
+#: Relative search of the true shaft speed around the one the speed source gives (DiagnosisConfig).
+SPEED_SEARCH = {"fixed": 0.02, "tacho": 0.02, "estimated": 0.08}
 
 
 def default_analyse(samples, fs, geometry, shaft_hz, *, provenance=None):
@@ -55,7 +57,8 @@ def default_analyse(samples, fs, geometry, shaft_hz, *, provenance=None):
     from monitor.pipeline import analyse_window
 
     units = (provenance or {}).get("units", "m/s^2")
-    return analyse_window(samples, fs, geometry, shaft_hz, units=units, provenance=provenance)
+    return analyse_window(samples, fs, geometry, shaft_hz, units=units, provenance=provenance,
+                          speed_search=(provenance or {}).get("speed_search"))
 
 
 def _analyse_and_measure(analyse: Analyse, samples, fs, geometry, shaft_hz, provenance, units, iso):
@@ -66,7 +69,8 @@ def _analyse_and_measure(analyse: Analyse, samples, fs, geometry, shaft_hz, prov
     if analyse is default_analyse:
         from monitor.pipeline import analyse_and_measure
 
-        return analyse_and_measure(samples, fs, geometry, shaft_hz, units=units, iso=iso, provenance=provenance)
+        return analyse_and_measure(samples, fs, geometry, shaft_hz, units=units, iso=iso, provenance=provenance,
+                                   speed_search=(provenance or {}).get("speed_search"))
     d = analyse(samples, fs, geometry, shaft_hz, provenance=provenance)
     return d, measure(samples, fs, units, shaft_hz, iso)
 
@@ -681,7 +685,10 @@ class Daemon:
         shaft_hz = self.shaft_hz(w)
         if shaft_hz is None:
             raise BearingMonitorError(f"{w.key}: no shaft speed yet")
-        prov = {"key": w.key, "window_start_ns": w.t0_ns, "window_end_ns": w.t_end_ns, "units": b.units}
+        # A speed given exactly (a fixed set point the machine holds, a tacho) is refined within ±2 %; an
+        # estimated one is a nominal the true speed may lie ±8 % from (monitor.diagnosis, speed search).
+        prov = {"key": w.key, "window_start_ns": w.t0_ns, "window_end_ns": w.t_end_ns, "units": b.units,
+                "speed_search": SPEED_SEARCH[b.speed.source]}
         args = (self.analyse, w.samples, w.fs, b.bearing_geometry, shaft_hz, prov, b.units, b.iso20816)
         if self._pool is not None:
             d, w.measures = self._pool.run(slot, _analyse_and_measure, *args)

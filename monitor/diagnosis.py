@@ -295,6 +295,21 @@ class EnvelopeAssessor:
                 detected[label] = z_best
             fe = best[pick][0]
             evidence.extend(_as_evidence(fe.match, label, cfg.line_snr) if fe.match.harmonics else [])
+        # A family detected in another band than the strongest one, on whose lattice its fundamental lies
+        # (h·f1 ± j·fr, at the speed the strongest family implies), is that family's lines seen again.
+        if len(detected) > 1:
+            top = max(detected, key=detected.get)
+            top_spec = next(f for f in search.families if f.name == chosen[top])
+            top_match = best[chosen[top]][0].match
+            fr_top = ctx.shaft_hz if pinned else top_match.harmonics[0].found_hz / top_spec.order
+            lattice = family_structure(top_match, top_spec, fr_top, cfg.harmonics)
+            res = max(s.resolution_hz for s in ctx.candidates)
+            for label in [k for k in detected if k != top]:
+                m = best[chosen[label]][0].match
+                if m.harmonics and np.any(np.abs(lattice - m.harmonics[0].found_hz) <= 2.0 * res):
+                    scores[label] = min(scores[label], 0.0)
+                    notes["families"][chosen[label]]["on_lattice_of"] = top
+                    del detected[label]
         notes["chosen"] = chosen
         notes["detected"] = sorted(detected, key=lambda k: -detected[k])
         # Faults with a line family of their own, if weaker than a detection: a gated fundamental, half the
@@ -334,21 +349,26 @@ class FamilyEvidence:
     evidence_db: float
 
 
-def family_structure(match: FamilyMatch, spec: FamilySpec, shaft_hz: float, harmonics: int) -> np.ndarray:
-    """Frequencies (Hz) a family found at ``match`` accounts for: h·f1 ± j·fr (h ≤ harmonics + 1, |j| ≤ 2,
-    the shaft modulation every fault line carries, Randall & Antoni 2011 §2.2) and h·f1 ± its own
-    sideband spacing."""
+def family_structure(match: FamilyMatch, spec: FamilySpec, shaft_hz: float, harmonics: int,
+                     with_weights: bool = False):
+    """Frequencies (Hz) a family found at ``match`` accounts for: h·f1 ± j·fr (h ≤ harmonics + 1, |j| ≤ 3,
+    the shaft modulation every fault line carries, Randall & Antoni 2011 §2.2: an inner race turning
+    through the load zone has sidebands to the third and beyond) and h·f1 ± its own sideband spacing.
+    With ``with_weights``, also each point's weight 2^−|j| (½ for its own sidebands): the lines of a real
+    fault's lattice weaken away from its harmonics, so a lattice is judged by the lines near its centre."""
     f1 = match.harmonics[0].found_hz
     sb = spec.sideband_order * f1 / spec.order if spec.sideband_order else 0.0
-    out = [h * f1 + j * shaft_hz for h in range(1, harmonics + 2) for j in range(-2, 3)]
+    pts = [(h * f1 + j * shaft_hz, 2.0 ** -abs(j)) for h in range(1, harmonics + 2) for j in range(-3, 4)]
     if sb:
-        out += [h * f1 + s * sb for h in range(1, harmonics + 2) for s in (-1.0, 1.0)]
-    return np.array(out)
+        pts += [(h * f1 + s * sb, 0.5) for h in range(1, harmonics + 2) for s in (-1.0, 1.0)]
+    freq = np.array([p[0] for p in pts])
+    return (freq, np.array([p[1] for p in pts])) if with_weights else freq
 
 
 def explain_families(matches: dict[str, FamilyMatch], specs: Sequence[FamilySpec], shaft_hz: float,
                      resolution_hz: float, cfg: DiagnosisConfig,
-                     peaks: tuple[np.ndarray, np.ndarray] | None = None) -> dict[str, FamilyEvidence]:
+                     peaks: tuple[np.ndarray, np.ndarray] | None = None,
+                     tolerance: float | None = None) -> dict[str, FamilyEvidence]:
     """Each family's evidence (dB) from its matched lines, with lines shared between families explained away.
 
     Evidence E = Σ max(0, SNR_dB − line_dB) over the harmonics + ``sideband_weight`` · the same over the
@@ -357,8 +377,10 @@ def explain_families(matches: dict[str, FamilyMatch], specs: Sequence[FamilySpec
     Explaining away, greedy: each family keeps only the lines that do not coincide (within 2 resolution
     bins) with the structure (`family_structure`) of a family taken before it whose fundamental cleared
     the gate, and is dropped if its fundamental is one of them. The families are taken in the order of how
-    much of the spectrum their structure explains — the dB excess of all the lines in ``peaks``
-    (frequencies, SNR dB) that lie on it — else of the evidence of their harmonic series. Fault lines
+    much of the spectrum their structure explains — the dB excess of the lines in ``peaks`` (frequencies,
+    SNR dB) that lie on it, each weighted 2^−|j| by its distance j (in shaft sidebands) from the lattice's
+    harmonics, and by up to half less as its fundamental's slip from the kinematic frequency approaches the
+    search ``tolerance`` (default the slip tolerance) — else of the evidence of their harmonic series. Fault lines
     form a lattice h·f ± j·fr; a line of it picked as another family's fundamental (a 6204's 2·BSF window
     holds BPFI − fr; a 6205's 2·BSF window holds BPFO + fr) makes that family's own lattice a shifted
     copy, which explains less of what is there than the lattice centred on the true fault.
@@ -368,6 +390,7 @@ def explain_families(matches: dict[str, FamilyMatch], specs: Sequence[FamilySpec
     # Ranked by the evidence of the harmonic series alone (gated), then by all lines: a family whose
     # sidebands happen to fall on another family's harmonics must not outrank it by their number.
     explain_tol = 2.0 * resolution_hz
+    tolerance = cfg.slip_tolerance if tolerance is None else tolerance
 
     def rank(k: str) -> tuple[float, float]:
         m = matches[k]
@@ -376,9 +399,14 @@ def explain_families(matches: dict[str, FamilyMatch], specs: Sequence[FamilySpec
             return (0.0, 0.0)
         if peaks is None or peaks[0].size == 0:
             return (harm_db, _family_db(m.harmonics, m.sidebands, line_db, cfg)[0])
-        st = family_structure(m, spec_of[k], shaft_hz, cfg.harmonics)
-        on = (np.abs(peaks[0][:, None] - st[None, :]) <= explain_tol).any(axis=1)
-        return (float(np.sum(np.maximum(peaks[1][on] - line_db, 0.0))), harm_db)
+        st, w = family_structure(m, spec_of[k], shaft_hz, cfg.harmonics, with_weights=True)
+        near = np.abs(peaks[0][:, None] - st[None, :]) <= explain_tol
+        weight = np.where(near, w[None, :], 0.0).max(axis=1)
+        # A lattice found at the edge of its slip window is the less likely one (slip is 1–2 %): up to
+        # half its weight off at the edge.
+        slip = abs(m.harmonics[0].found_hz / m.expected_hz - 1.0) if m.expected_hz > 0 else 0.0
+        prior = 1.0 - 0.5 * min(1.0, slip / max(tolerance, 1e-9))
+        return (prior * float(np.sum(weight * np.maximum(peaks[1] - line_db, 0.0))), harm_db)
 
     ranks = {k: rank(k) for k in matches}
     order = sorted(matches, key=lambda k: (-ranks[k][0], -ranks[k][1]))
@@ -455,7 +483,8 @@ def score_band(ses: EnvelopeSpectrum, shaft_hz: float, specs: Sequence[FamilySpe
         first = m.harmonics[0]
         fund = Line(first.name, f0, first.found_hz, first.amplitude, first.floor, first.snr)
         matches[spec.name] = FamilyMatch(m.name, f0, (fund, *m.harmonics[1:]), m.sidebands)
-    return explain_families(matches, specs, shaft_hz, ses.resolution_hz, cfg, spectrum_peaks(ses, amp, floor, cfg))
+    return explain_families(matches, specs, shaft_hz, ses.resolution_hz, cfg, spectrum_peaks(ses, amp, floor, cfg),
+                            tolerance)
 
 
 def spectrum_peaks(ses: EnvelopeSpectrum, amplitude: np.ndarray, floor: np.ndarray,
@@ -785,9 +814,9 @@ def search_bands(kg: Kurtogram, geometry: BearingGeometry, shaft_hz: float, cfg:
     dec = family_evidence(snr_db, env.step_hz, env.step_hz, shaft_hz, decoys, **kw)
     kinds = np.array([d.kind for d in decoys])
     best_row = np.argmax(fam.evidence_db, axis=0)
-    # Each family's null: its decoys' best, except where a decoy's fundamental landed on the family's own
-    # lattice h·f1 ± j·fr (|j| ≤ 4: a strongly modulated fault has many), found in its best band: such a
-    # decoy measures the family.
+    # Each family's null: its decoys' best, except where a decoy's fundamental or harmonics landed on the
+    # family's own lattice h·f1 ± j·fr (|j| ≤ 4: a strongly modulated fault has many), found in its best
+    # band: such a decoy measures the family.
     null = np.zeros(len(families))
     tol_hz = 2.0 * env.step_hz
     for j, f in enumerate(families):
@@ -798,7 +827,12 @@ def search_bands(kg: Kurtogram, geometry: BearingGeometry, shaft_hz: float, cfg:
         mine = kinds == f.kind
         ev = dec.evidence_db[:, mine]
         if fam.fundamental_db[best_row[j], j] >= kw["gate_db"]:
-            on = (np.abs(dec.fundamental_hz[:, mine, None] - lattice) <= tol_hz).any(axis=-1)
+            # The decoy's fundamental or one of its harmonics on the lattice (a decoy at BPFO/2 collects
+            # BPFO as its 2nd harmonic).
+            fd = dec.fundamental_hz[:, mine, None]
+            on = np.zeros(fd.shape[:2], dtype=bool)
+            for h in range(1, cfg.harmonics + 1):
+                on |= (np.abs(h * fd - lattice) <= h * tol_hz).any(axis=-1)
             ev = np.where(on, 0.0, ev)
         null[j] = float(ev.max())
     return BandSearch(families, decoys, env.bands_hz, fam.evidence_db, fam.fundamental_db, dec.evidence_db, null,

@@ -214,20 +214,21 @@ def kurtogram(kg, fs: float, *, title: str = ""):
 
 def band_scan(scan, *, title: str = ""):
     """A `monitor.bandscan.BandScan`: each family's evidence against the band's centre frequency (marker
-    size by band width), the decoys' best as a dashed line, each family's best band marked."""
+    size by band width), each family's best band marked, and what its decoys reach (its null) as a dashed
+    line of its colour."""
     fig, ax = figure(9.0, 3.4)
     centres = np.array([(lo + hi) / 2 for lo, hi in scan.bands_hz])
     widths = np.array([hi - lo for lo, hi in scan.bands_hz])
     size = 12 + 60 * widths / widths.max()
     # The families' own colours (FAMILY_COLOURS); the ball family read at BSF in a lighter green.
     colours = {"outer_race": FAMILY_COLOURS["bpfo"], "inner_race": FAMILY_COLOURS["bpfi"],
-               "ball": FAMILY_COLOURS["two_bsf"], "ball (bsf)": "#98df8a", "cage": FAMILY_COLOURS["ftf"]}
+               "ball": FAMILY_COLOURS["two_bsf"], "ball_bsf": "#98df8a", "cage": FAMILY_COLOURS["ftf"]}
     for j, name in enumerate(scan.families):
         colour = colours.get(name, f"C{j}")
         ax.scatter(centres, scan.evidence_db[:, j], s=size, color=colour, alpha=0.55, label=name, lw=0)
         b = scan.best[j]
         ax.plot([b.band_hz[0], b.band_hz[1]], [b.evidence_db] * 2, color=colour, lw=2.5)
-    ax.axhline(scan.decoy_db, color="#555", ls="--", lw=1.0, label=f"decoy families' best ({scan.decoy_db:.1f} dB)")
+        ax.axhline(b.null_db, color=colour, ls="--", lw=0.8, alpha=0.7)
     ax.set_xlabel("band centre, Hz (bars: each family's best band)")
     ax.set_ylabel("family evidence, dB")
     ax.legend(fontsize=7, ncol=3, loc="upper right")

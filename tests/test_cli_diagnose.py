@@ -72,8 +72,6 @@ def test_bad_inputs_give_one_line_and_exit_2(capsys, tmp_path, wav):
         "--fs": (str(tmp_path / "a.npy"), ["--bearing", "6205", "--rpm", "1797"]),
         "NaN": (wav(np.r_[noise[:100], np.nan, noise[101:]], "nan.wav"), ["--bearing", "6205", "--rpm", "1797"]),
         "too short": (wav(noise[:1000], "short.wav"), ["--bearing", "6205", "--rpm", "1797"]),
-        "flat": (wav(np.zeros(FS * 2), "flat.wav"), ["--bearing", "6205", "--rpm", "1797"]),
-        "clipped": (wav(np.clip(noise, -1.2, 1.2), "clip.wav"), ["--bearing", "6205", "--rpm", "1797"]),
         "positive": (wav(noise, "ok.wav"), ["--bearing", "6205", "--rpm", "0"]),
         "bearing": (wav(noise, "ok2.wav"), ["--bearing", "XQ-99999", "--rpm", "1797"]),
         "shaft speed": (wav(noise, "ok3.wav"), ["--bearing", "6205"]),
@@ -84,6 +82,20 @@ def test_bad_inputs_give_one_line_and_exit_2(capsys, tmp_path, wav):
     for needle, (path, extra) in cases.items():
         line = one_line_error(*run(capsys, "diagnose", path, *extra))
         assert needle.lower() in line.lower(), (needle, line)
+
+
+def test_a_flat_or_clipped_sensor_is_a_verdict_unknown_with_its_reason(capsys, wav):
+    # The file was read: `diagnose --json` prints one object whatever the verdict, and exits 0; the
+    # reason names the sensor problem (a flat or clipped sensor is not a bearing verdict).
+    noise = wav.rng.standard_normal(FS * 2)
+    for name, x, needle in (("flat.wav", np.zeros(FS * 2), "flat"), ("clip.wav", np.clip(noise, -1.2, 1.2), "clipped")):
+        rc, out, err = run(capsys, "diagnose", wav(x, name), "--bearing", "6205", "--rpm", "1797", "--json")
+        assert rc == 0 and err == ""
+        d = json.loads(out)
+        assert out.count("\n") == 1
+        assert d["fault"] == "unknown" and needle in d["reason"] and d["evidence"] == []
+        rc, out, err = run(capsys, "diagnose", wav(x, name), "--bearing", "6205", "--rpm", "1797")
+        assert rc == 0 and "verdict: unknown" in out and needle in out
 
 
 def make_manifest(tmp_path, rows):

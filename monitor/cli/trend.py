@@ -63,7 +63,8 @@ def points_from_diagnosis(msg: dict[str, Any]) -> dict[str, float]:
     for k in ("overall_rms", "velocity_rms_mm_s"):  # the daemon's condition values (monitor.condition)
         if isinstance(msg.get(k), (int, float)) and math.isfinite(msg[k]):
             out[k] = float(msg[k])
-    notes = (prov.get("assessor_notes") or {}).get("envelope") or {}
+    env = (prov.get("assessor_notes") or {}).get("envelope") or {}
+    notes = env.get("families", env)  # envelope assessor version 2 keeps the families under "families"
     for fault, fam in FAMILIES.items():
         if isinstance((notes.get(fault) or {}).get("evidence_db"), (int, float)):
             out[f"{fam}_evidence_db"] = float(notes[fault]["evidence_db"])

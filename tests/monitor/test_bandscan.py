@@ -1,10 +1,11 @@
-"""The band scan (`monitor.bandscan`): where each defect family is strongest, against decoy families."""
+"""The band scan (`monitor.bandscan`): the diagnosis's band search shown per family, against its decoys."""
 import json
 
 import numpy as np
 import pytest
 
-from monitor.bandscan import band_scan, decoy_orders
+from monitor.bandscan import band_scan
+from monitor.dsp.families import decoy_specs
 from monitor.cli import main
 from monitor.cli.demo import sample_paths
 from simulator import lookup_bearing
@@ -16,8 +17,8 @@ FR = 29.5
 G = lookup_bearing("6205")
 
 
-def _outer_race_rings(seconds: float = 2.0, resonance_hz: float = 3000.0, seed: int = 1) -> np.ndarray:
-    """Decaying rings of a 3 kHz resonance at BPFO, 2 × the amplitude of unit white noise."""
+def _outer_race_rings(seconds: float = 2.0, resonance_hz: float = 3300.0, seed: int = 1) -> np.ndarray:
+    """Decaying rings of a 3.3 kHz resonance at BPFO, 2 × the amplitude of unit white noise."""
     n = int(seconds * FS)
     t = np.arange(n) / FS
     x = np.zeros(n)
@@ -33,7 +34,7 @@ def test_white_noise_shows_no_family(seed):
     # Evidence counts dB above 3x the floor; for Rayleigh envelope noise a bin beyond 10x its median
     # (19.5 dB, i.e. 10 dB of evidence from one line) has probability ~1e-30: 10 dB is out of reach.
     assert max(b.evidence_db for b in s.best) < 10.0
-    assert s.decoy_db < 10.0
+    assert max(b.null_db for b in s.best) < 10.0
     assert all(b.strongest_in == 0 for b in s.best)  # nothing reaches the detection level (12 dB)
 
 
@@ -41,25 +42,30 @@ def test_outer_race_rings_are_found_in_their_resonance_band():
     s = band_scan(_outer_race_rings(), FS, G, FR)
     best = {b.family: b for b in s.best}
     outer = best["outer_race"]
-    assert outer.band_hz[0] <= 3000.0 <= outer.band_hz[1]
+    assert outer.band_hz[0] <= 3300.0 <= outer.band_hz[1]
     assert outer.evidence_db == max(b.evidence_db for b in s.best)
-    # Far above what decoys reach: one harmonic alone clears the decoy reference by 20 dB.
-    assert outer.evidence_db > s.decoy_db + 20.0
-    # Strongest (above the decoys) in every band holding the resonance with its ring's spread (±200 Hz:
-    # a ring decaying at 800/s is ~250 Hz wide), and no other family is strongest in any band.
-    holding = sum(lo + 200.0 <= 3000.0 <= hi - 200.0 for lo, hi in s.bands_hz)
+    # Far above what its decoys reach: one harmonic alone clears the decoy reference by 20 dB.
+    assert outer.evidence_db > outer.null_db + 20.0
+    # Strongest (above its decoys) in the bands of the tree that hold the resonance with its ring's spread
+    # (±200 Hz: a ring decaying at 800/s is ~250 Hz wide) and are wide enough for its second harmonic
+    # (the band search reads lines below half a band's width), and no other family is strongest anywhere.
+    holding = sum(lo + 200.0 <= 3300.0 <= hi - 200.0 and (hi - lo) / 2 >= 2 * defect_frequencies(G, FR).bpfo * 1.03
+                  for lo, hi in s.bands_hz)
     assert holding >= 3 and outer.strongest_in >= holding
     assert sum(b.strongest_in for b in s.best) == outer.strongest_in
     assert s.evidence_db.shape == (len(s.bands_hz), len(s.families))
 
 
-def test_decoys_avoid_every_defect_order_and_shaft_harmonic():
+def test_decoys_avoid_every_defect_line():
+    # Each decoy's search window (±3 % slip, widened by 2 %) stays clear of every defect fundamental, its
+    # harmonics and its own sidebands (BPFI ± fr, 2·BSF ± FTF): what a decoy finds is nothing's.
     f = defect_frequencies(G, 1.0)
-    orders = decoy_orders(G)
-    assert len(orders) == 12
+    orders = sorted({d.order for d in decoy_specs(G, 0.03)})
+    assert len(orders) >= 8
+    avoid = [h * o for o in (f.bpfo, f.bpfi, f.bsf, f.two_bsf) for h in (1, 2, 3)]
+    avoid += [h * f.bpfi + s for h in (1, 2, 3) for s in (-1, 1)] + [h * f.two_bsf + s * f.ftf for h in (1, 2, 3) for s in (-1, 1)]
     for o in orders:
-        for a in (f.bpfo, f.bpfi, f.bsf, f.two_bsf, 1.0, 2.0, 3.0, 4.0, 5.0, 6.0):
-            assert abs(o - a) > 0.05 * a
+        assert all(abs(o - a) > 0.05 * o for a in avoid), o
 
 
 def test_bad_input_is_refused():
@@ -73,7 +79,7 @@ def test_cli_band_scan_on_the_real_inner_race_excerpt(capsys):
     out = json.loads(capsys.readouterr().out)
     best = {b["family"]: b for b in out["band_scan"]["best"]}
     assert out["fault"] == "inner_race"
-    assert max(best, key=lambda k: best[k]["evidence_db"]) == "inner_race" and best["inner_race"]["above_decoys"]
+    assert max(best, key=lambda k: best[k]["evidence_db"]) == "inner_race" and best["inner_race"]["above_null"]
     assert best["inner_race"]["strongest_in_bands"] == max(b["strongest_in_bands"] for b in best.values())
     assert main(["diagnose", str(path), "--bearing", "6205", "--band-scan"]) == 0
     assert "band scan (" in capsys.readouterr().out

@@ -11,9 +11,10 @@ from models.training import rig_design
 from monitor.cli import main
 
 
-def _manifest(tmp_path):
+def _manifest(tmp_path, bearing="6205", seed=5):
     """Four rig recordings (one per label) as .npy files with a CWRU-style manifest."""
-    cases = rig_design(4, seed=5, bearings=("6205",), duration_s=2.0, rpm_range=(1700.0, 1800.0),
+    tmp_path.mkdir(parents=True, exist_ok=True)
+    cases = rig_design(4, seed=seed, bearings=(bearing,), duration_s=2.0, rpm_range=(1700.0, 1800.0),
                        fault_to_background_db=(10.0, 20.0))
     label_word = {"healthy": "normal", "outer_race": "outer", "inner_race": "inner", "ball": "ball"}
     rows = []
@@ -43,31 +44,30 @@ def test_train_writes_a_loadable_artifact(tmp_path, capsys):
     assert sorted(model.classes_) == ["ball", "healthy", "inner_race", "outer_race"]
 
 
-def test_evaluate_prints_tables(tmp_path, capsys):
-    data = _manifest(tmp_path)
-    rc = main(["evaluate", str(data), "--rig", "16", "--kinds", "svm", "--no-trials", "--json"])
+def test_evaluate_judges_by_machine(tmp_path, capsys):
+    # Two "machines" (two manifests of rig records of two bearings): each is tested by a model trained on
+    # the rig and the other one; the false alarms on healthy recordings are counted first.
+    one = _manifest(tmp_path / "one")
+    two = _manifest(tmp_path / "two", bearing="6203", seed=6)
+    rc = main(["evaluate", str(one), f"{two}:6203", "--rig", "16", "--kinds", "svm", "--no-trials", "--json"])
     out = capsys.readouterr()
     assert rc == 0
     res = json.loads(out.out)
-    for key in ("sim_to_real", "leave_one_file_out"):
-        rec = res[key]["recordings"]
-        assert rec["n"] == 4 and np.array(rec["confusion"]).sum() == 4
-        assert 0.0 <= rec["macro_f1"] <= 1.0
-    assert set(res["fusion_cwru"]) == {"envelope", "+rsm", "+classifier", "all"}
-    assert all(v["n"] == 4 for v in res["fusion_cwru"].values())
-    # Calibration: 20 held-out rig recordings (another design seed) and the 4 files, per set of parts.
-    cal = res["calibration"]
-    assert cal["rig_held_out"]["cases"] == 20 and cal["rig_held_out"]["all"]["n"] == 20
-    assert all(0.0 <= cal["cwru"][k]["ece"] <= 1.0 and cal["cwru"][k]["n"] == 4 for k in res["fusion_cwru"])
-    from monitor.cli.evaluate import _print_text
-
-    _print_text(res, ["healthy", "outer_race", "inner_race", "ball"])
-    assert "5. calibration of the fused confidence" in capsys.readouterr().out
-    # Text mode: the confusion tables are printed for people.
-    main(["evaluate", str(data), "--rig", "16", "--kinds", "svm", "--no-trials", "--no-fusion"])
+    assert set(res["machines"]) == {"one", "two"} and res["machines"]["two"]["bearing"] == "6203"
+    for held, other in (("one", "two"), ("two", "one")):
+        lomo = res["leave_one_machine_out"][held]
+        assert lomo["trained_on"] == ["rig", other]
+        for v in [lomo["classifier"], *lomo["fused"].values()]:
+            assert v["n"] == 4 and v["healthy_n"] == 1 and 0 <= v["false_alarms"] <= 1
+            assert np.array(v["confusion"]).sum() == 4 and 0.0 <= v["macro_f1"] <= 1.0
+            assert v["false_alarms"] == sum(r["true"] == "healthy" and r["fault"] != "healthy"
+                                            for r in v["per_recording"].values())
+        assert set(lomo["fused"]) == {"envelope", "+classifier", "all"}
+        assert res["sim_to_real"][held]["n"] == 4
+    # Text mode: the tables are printed for people.
+    main(["evaluate", str(one), f"{two}:6203", "--rig", "16", "--kinds", "svm", "--no-trials"])
     text = capsys.readouterr().out
-    assert "sim-to-real" in text and "leave-one-file-out" in text and "true healthy" in text
-    assert "calibration" not in text  # needs the fusion
+    assert "leave one machine out" in text and "false alarms" in text and "trained on rig + two" in text
 
 
 def test_bad_arguments_exit_2(tmp_path, capsys):

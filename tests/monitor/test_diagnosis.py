@@ -101,29 +101,39 @@ def test_shaft_speed_is_refined_within_tolerance():
     assert d.fault == "outer_race"
 
 
-class VetoBall:
-    """A stand-in for a later classifier: strong evidence for a ball fault."""
+class Opinion:
+    """A stand-in for a learned part with a fixed opinion (log-odds against healthy, nats)."""
 
     name, version, weight = "test-classifier", "0.1", 1.0
 
+    def __init__(self, scores):
+        self.scores = scores
+
     def __call__(self, ctx):
         assert ctx.ses.amplitude.size > 0 and ctx.freqs.bpfo > 0  # the shared context is available
-        return Assessment(assessor=self.name, version=self.version, scores={"ball": 50.0})
+        return Assessment(assessor=self.name, version=self.version, scores=self.scores)
 
 
-def test_fusion_hook_combines_assessors():
+def test_fusion_hook_adds_log_odds_of_the_faults_the_envelope_supports():
     x = fault_signal(F.bpfo)
     alone = diagnose_signal(x, FS, G, FR)
-    fused = diagnose_signal(x, FS, G, FR, assessors=[VetoBall()])
     assert alone.fault == "outer_race"
+    assert alone.provenance["assessor_notes"]["envelope"]["supported"] == ["outer_race"]
+    # A part sure of a ball fault, of which there is no line family: its log-odds do not count.
+    fused = diagnose_signal(x, FS, G, FR, assessors=[Opinion({"ball": 50.0})])
     assert fused.model_versions["test-classifier"] == "0.1"
     assert set(fused.probabilities) == {"healthy", "outer_race", "inner_race", "ball", "cage"}
     assert abs(sum(fused.probabilities.values()) - 1) < 1e-9
-    # Log-odds add: the fused ball/outer odds are the envelope's odds times e^50.
-    ratio_alone = alone.probabilities["ball"] / alone.probabilities["outer_race"]
-    ratio_fused = fused.probabilities["ball"] / fused.probabilities["outer_race"]
-    assert np.log(ratio_fused) - np.log(ratio_alone) == pytest.approx(50.0, abs=1e-6)
-    assert fused.fault == ("ball" if ratio_fused > 1 else "outer_race")
+    assert fused.fault == "outer_race" and fused.probabilities == pytest.approx(alone.probabilities, rel=1e-9)
+    # For the supported fault, log-odds add: the fused outer/healthy odds are the envelope's times e^2.
+    more = diagnose_signal(x, FS, G, FR, assessors=[Opinion({"outer_race": 2.0})])
+    ratio = np.log(more.probabilities["outer_race"] / more.probabilities["healthy"]) - np.log(
+        alone.probabilities["outer_race"] / alone.probabilities["healthy"])
+    assert ratio == pytest.approx(2.0, abs=1e-9)
+    # Evidence against a fault always counts (a part may make a fault less likely, e.g. the response
+    # surface where the healthy varying-compliance line sits at BPFO).
+    less = diagnose_signal(x, FS, G, FR, assessors=[Opinion({"outer_race": -60.0})])
+    assert less.fault == "healthy"
 
 
 def test_json_round_trip():

@@ -59,7 +59,7 @@ def test_classifier_scores_are_log_odds_against_healthy(model):
     assert a.notes["windows"] == 3  # 2 s record, 1 s windows every 0.5 s (the training default)
     # The card's training window length is honoured: 2 s windows → the whole record is one window.
     two = ClassifierAssessor(model, {"data": {"windows": {"window_s": 2.0}}})
-    assert two.window_s == 2.0 and two(ctx).notes["windows"] == 1
+    assert two.window_s == 2.0 and two(ctx).notes["window_s"] == 2.0
     # No cage class in the training data: cage is only ever explained away (a race fault is seen here).
     assert a.scores["cage"] == -3.0
 
@@ -109,33 +109,54 @@ class FixedOpinion:
 
 def test_strong_disagreement_gives_unknown():
     rec = _fresh("inner_race", seed=99)
-    # The envelope is sure of inner race (≥ 30 dB lines); a part ~99 % sure of outer race contradicts it.
-    liar = FixedOpinion({"outer_race": 5.0, "inner_race": -2.0, "ball": -2.0})
+    # The envelope finds inner-race lines; a part ~99 % sure of an outer race, of which there is no line
+    # family, contradicts it: neither names the fault.
+    liar = FixedOpinion({"outer_race": 5.0})
     d = fused_diagnosis(rec.x, rec.fs, rec.geometry, rec.shaft_hz, parts=("envelope", "classifier"), classifier=liar)
     assert d.fault == "unknown"
-    assert "parts disagree" in d.reason and "envelope says inner_race" in d.reason
-    assert "classifier says outer_race" in d.reason
-    # A mild contrary opinion (p ≈ 0.6 < 0.9) is outweighed, not a contradiction.
-    mild = FixedOpinion({"outer_race": 1.0, "inner_race": 0.0, "ball": -1.0})
+    assert "parts disagree" in d.reason and "envelope finds inner race lines" in d.reason
+    assert "classifier says outer race (0.99)" in d.reason and "no outer race line family" in d.reason
+    # Its 5 nats for the outer race did not count: the fused outer-race odds are the envelope's alone.
+    alone = fused_diagnosis(rec.x, rec.fs, rec.geometry, rec.shaft_hz, parts=("envelope",))
+    assert d.probabilities["outer_race"] / d.probabilities["healthy"] == pytest.approx(
+        alone.probabilities["outer_race"] / alone.probabilities["healthy"], rel=1e-9)
+    # A mild contrary opinion (p ≈ 0.73 < 0.9) is no contradiction.
+    mild = FixedOpinion({"outer_race": 1.0})
     d = fused_diagnosis(rec.x, rec.fs, rec.geometry, rec.shaft_hz, parts=("envelope", "classifier"), classifier=mild)
     assert d.fault == "inner_race"
+
+
+def test_no_fault_out_of_no_evidence():
+    # A healthy record: the envelope finds no family. A part sure of a ball fault (as the shipped model of
+    # issue 15 was on other machines' healthy windows) must not make one: healthy, not unknown either.
+    rec = _fresh("healthy", seed=99)
+    alone = fused_diagnosis(rec.x, rec.fs, rec.geometry, rec.shaft_hz, parts=("envelope",))
+    sure = FixedOpinion({"ball": 9.0, "outer_race": 3.0})
+    d = fused_diagnosis(rec.x, rec.fs, rec.geometry, rec.shaft_hz, parts=("envelope", "classifier"), classifier=sure)
+    assert alone.fault == d.fault == "healthy"
+    assert d.probabilities == pytest.approx(alone.probabilities, rel=1e-9)
+    assert d.provenance["fusion"]["physics_supports"] == []
+    # Evidence for healthy does count: a part may make a fault less likely.
+    calm = FixedOpinion({"ball": -3.0})
+    d = fused_diagnosis(rec.x, rec.fs, rec.geometry, rec.shaft_hz, parts=("envelope", "classifier"), classifier=calm)
+    assert d.probabilities["ball"] < alone.probabilities["ball"]
 
 
 def test_out_of_range_classifier_abstains(model):
     ca = ClassifierAssessor(model, {})
     # Rows at the training median are in range; rows 100 robust s.d. away in every feature are not.
-    oor, frac_in = ca.out_of_range(_rows(model))
-    assert not oor and frac_in == 0.0
+    oor, frac_in, nov_in = ca.out_of_range(_rows(model))
+    assert not oor and frac_in == 0.0 and nov_in < 1.0
     far = _rows(model)
     far[:, model.members_[0].columns_] += 100.0 * model.members_[0].train_scale_
-    oor, frac_out = ca.out_of_range(far)
-    assert oor and frac_out == 1.0
+    oor, frac_out, nov_out = ca.out_of_range(far)
+    assert oor and frac_out == 1.0 and nov_out > 1.0
     # And in a diagnosis: an out-of-range classifier abstains, the envelope decides if it is decisive.
     rec = _fresh("outer_race", seed=99)
 
     class Far(ClassifierAssessor):
         def out_of_range(self, X):
-            return True, 1.0
+            return True, 1.0, 10.0
 
     d = fused_diagnosis(rec.x, rec.fs, rec.geometry, rec.shaft_hz, parts=("envelope", "classifier"),
                         classifier=Far(model, {}))

@@ -456,8 +456,13 @@ def score_band(ses: EnvelopeSpectrum, shaft_hz: float, specs: Sequence[FamilySpe
     floor = floor_curve(ses.amplitude, 80)
     amp = ses.amplitude
     if pinned:
+        # Other rotations near the shaft's, as this band shows them (monitor.dsp.families.other_combs).
+        with np.errstate(divide="ignore", invalid="ignore"):
+            snr_db = 20.0 * np.log10(np.maximum(amp, 1e-300) / np.maximum(floor, 1e-300))
+        here = other_combs(snr_db, ses.bin_hz, shaft_hz, max(cfg.speed_tolerance, 0.02),
+                           line_db=20.0 * math.log10(cfg.line_snr))
         mask = shaft_mask_bins(amp.size, ses.bin_hz, shaft_hz, ses.resolution_hz, accuracy=cfg.shaft_mask_accuracy,
-                               combs_hz=combs_hz)
+                               combs_hz=tuple(combs_hz) + tuple(here))
         amp = np.where(mask, np.minimum(amp, floor), amp)
     matches: dict[str, FamilyMatch] = {}
     for spec in specs:

@@ -16,11 +16,67 @@ import sys
 from monitor.cli._output import print_json, table
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("validate", help="diagnose every file of DATA_DIR/manifest.csv and score the verdicts")
-    p.add_argument("data_dir", metavar="DATA_DIR", help="folder with manifest.csv (e.g. ../shared/data/cwru)")
+    p = sub.add_parser("validate", help="diagnose every file of DATA_DIR/manifest.csv (or a synthetic set) "
+                                        "and score the verdicts")
+    p.add_argument("data_dir", metavar="DATA_DIR", nargs="?", default=None,
+                   help="folder with manifest.csv (e.g. ../shared/data/cwru)")
     p.add_argument("--bearing", default="6205", help="bearing of the recordings (default 6205, CWRU drive end)")
+    p.add_argument("--fused", action="store_true",
+                   help="the fused verdict of `diagnose` (envelope + RSM + the shipped classifier; the shipped "
+                        "classifier has seen the CWRU and UESTC files) instead of the envelope alone")
+    p.add_argument("--synthetic", type=int, default=None, metavar="N",
+                   help="instead of DATA_DIR: N phenomenological records (simulator.signals; healthy, outer, "
+                        "inner, ball in turn, SNR -20..0 dB, nominal speed up to 5 %% off, knocks)")
+    p.add_argument("--seed", type=int, default=1000, help="first seed of the synthetic set (default 1000)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=run)
+
+
+def run_synthetic(args: argparse.Namespace) -> int:
+    """Score the verdict on a synthetic set: per class, false alarms, and by SNR (simulator.signals)."""
+    from monitor.diagnosis import diagnose_signal
+    from monitor.pipeline import analyse_window
+    from simulator import InputError
+    from simulator.signals import FAULTS, synthetic_case
+
+    if args.synthetic < 1:
+        raise InputError("--synthetic needs N >= 1")
+    rows = []
+    for i in range(args.synthetic):
+        r = synthetic_case(args.seed + i, label=FAULTS[i % len(FAULTS)])
+        print(f"[validate] synthetic {i + 1}/{args.synthetic} {r.label} {r.geometry.name} {r.fs:g} Hz",
+              file=sys.stderr, flush=True)
+        d = (analyse_window(r.x, r.fs, r.geometry, r.nominal_hz) if args.fused
+             else diagnose_signal(r.x, r.fs, r.geometry, r.nominal_hz))
+        rows.append({"seed": args.seed + i, "label": r.label, "verdict": d.fault, "confidence": round(d.confidence, 3),
+                     "snr_db": None if r.label == "healthy" else round(r.snr_db, 1), "bearing": r.geometry.name,
+                     "fs_hz": r.fs, "speed_error": round(r.details["speed_error"], 4), "knocks": r.details["knocks"],
+                     "correct": d.fault == r.label})
+    faulty = [r for r in rows if r["label"] != "healthy"]
+    healthy = [r for r in rows if r["label"] == "healthy"]
+    bins = [(-20.0, -15.0), (-15.0, -10.0), (-10.0, -5.0), (-5.0, 0.01)]
+    summary = {
+        "records": len(rows), "correct": sum(r["correct"] for r in rows),
+        "false_alarms": sum(r["verdict"] != "healthy" for r in healthy), "healthy": len(healthy),
+        "wrong_fault": sum(r["verdict"] not in ("healthy", r["label"]) for r in faulty),
+        "per_class": {lab: f"{sum(r['correct'] for r in rows if r['label'] == lab)}/"
+                           f"{sum(r['label'] == lab for r in rows)}" for lab in FAULTS},
+        "faults_by_snr_db": {f"{lo:g}..{min(hi, 0):g}": f"{sum(r['correct'] for r in faulty if lo <= r['snr_db'] < hi)}/"
+                                                        f"{sum(lo <= r['snr_db'] < hi for r in faulty)}" for lo, hi in bins},
+        "verdict": "fused" if args.fused else "envelope",
+    }
+    if args.json:
+        print_json({**summary, "results": rows})
+        return 0
+    print(table([(r["seed"], r["label"], r["verdict"], f"{r['confidence']:.2f}",
+                  "" if r["snr_db"] is None else f"{r['snr_db']:.1f}", r["bearing"], f"{r['fs_hz']:g}",
+                  "ok" if r["correct"] else "WRONG") for r in rows],
+                ["seed", "label", "verdict", "conf", "SNR dB", "bearing", "fs", "result"]))
+    print(f"\n{summary['correct']}/{summary['records']} right ({summary['verdict']}); false alarms "
+          f"{summary['false_alarms']}/{summary['healthy']}; a wrong fault named {summary['wrong_fault']}/{len(faulty)}")
+    print("per class: " + ", ".join(f"{k} {v}" for k, v in summary["per_class"].items()))
+    print("faults by SNR (dB): " + ", ".join(f"{k}: {v}" for k, v in summary["faults_by_snr_db"].items()))
+    return 0
 
 
 def required(label: str, fault_size_in: str) -> bool:
@@ -34,9 +90,14 @@ def required(label: str, fault_size_in: str) -> bool:
 
 def run(args: argparse.Namespace) -> int:
     from monitor.diagnosis import diagnose_signal
+    from monitor.pipeline import analyse_window
     from monitor.readers import read_manifest, read_recording
-    from simulator import lookup_bearing
+    from simulator import InputError, lookup_bearing
 
+    if args.synthetic is not None:
+        return run_synthetic(args)
+    if args.data_dir is None:
+        raise InputError("give DATA_DIR (a folder with manifest.csv) or --synthetic N")
     geometry = lookup_bearing(args.bearing)
     entries = read_manifest(args.data_dir)
     results = []
@@ -44,8 +105,9 @@ def run(args: argparse.Namespace) -> int:
         label = e.label
         print(f"[validate] {i}/{len(entries)} {e.path.name}", file=sys.stderr, flush=True)
         rec = read_recording(e.path, e.channel, e.fs)
-        d = diagnose_signal(rec.samples, rec.fs, geometry, e.rpm / 60.0,
-                            provenance={"source": rec.source, "channel": rec.channel})
+        prov = {"source": rec.source, "channel": rec.channel}
+        d = (analyse_window(rec.samples, rec.fs, geometry, e.rpm / 60.0, provenance=prov) if args.fused
+             else diagnose_signal(rec.samples, rec.fs, geometry, e.rpm / 60.0, provenance=prov))
         top = d.evidence[0] if d.evidence else None
         results.append({
             "file": e.path.name, "label": label, "verdict": d.fault, "confidence": round(d.confidence, 3),

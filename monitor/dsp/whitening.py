@@ -188,6 +188,7 @@ def remove_discrete_lines_rfft(
         keep &= ~forest
     drop = peaks[~keep]
     out = spectrum.copy()
+    # The line and the bins either side of it (a line between bins shares its energy with its neighbour).
     edit = np.unique(np.concatenate([drop - 1, drop, drop + 1]))
     edit = edit[(edit >= i0) & (edit <= top)]
     edit = edit[mag[edit] > np.asarray(floor)[edit]]

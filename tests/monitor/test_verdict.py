@@ -1,0 +1,156 @@
+"""The evidence-first verdict (issue 15): the speed found from a nominal one, shaft-related lines that are
+no fault, discrete lines removed, faint faults found by the band search, and the independent synthetic set.
+
+Signals are the phenomenological ones of `simulator.signals` (not the rig the models were fitted on) or
+built here from their definitions; every expected answer is the physics of the case, not a recorded run.
+"""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy import fft as sfft
+
+from monitor.diagnosis import diagnose_signal
+from monitor.dsp.peaks import floor_curve
+from monitor.dsp.speed import shaft_comb_speed
+from monitor.dsp.whitening import remove_discrete_lines_rfft
+from simulator import lookup_bearing
+from simulator.kinematics import defect_frequencies
+from simulator.signals import impact_train, ring, synthetic_case
+
+FS = 20000.0
+
+
+def _comb(fs, seconds, fr, harmonics, rng, amp=0.3):
+    t = np.arange(int(fs * seconds)) / fs
+    return sum(amp / h * np.sin(2 * np.pi * h * fr * t + rng.uniform(0, 6)) for h in range(1, harmonics + 1))
+
+
+def test_comb_speed_finds_the_true_speed_of_a_nominal_one():
+    rng = np.random.default_rng(0)
+    fr = 17.3
+    x = _comb(FS, 4.0, fr, 8, rng) + rng.standard_normal(int(FS * 4))
+    X = np.abs(sfft.rfft(x))
+    df = FS / x.size
+    for nominal in (fr / 1.07, fr / 0.93, fr):  # the nominal 7 % off either way
+        s = shaft_comb_speed(X, floor_curve(X, 48), df, nominal, search=0.08)
+        assert s.found and abs(s.hz - fr) <= 0.5 * df, (nominal, s)
+    # 10 % off is outside a ±8 % search: not found, and the nominal speed stands.
+    s = shaft_comb_speed(X, floor_curve(X, 48), df, fr / 1.1, search=0.08)
+    assert not s.found and s.hz == pytest.approx(fr / 1.1)
+
+
+def test_a_comb_of_other_lines_without_a_fundamental_is_no_shaft_speed():
+    # Lines at 3·f and 6·f and 9·f only (a bearing's varying-compliance line and its multiples): the comb
+    # at f has most harmonics missing and no fundamental; the speed is not taken from it.
+    rng = np.random.default_rng(1)
+    t = np.arange(int(FS * 4)) / FS
+    x = sum(np.sin(2 * np.pi * k * 3 * 17.0 * t) for k in (1, 2)) + 0.05 * rng.standard_normal(t.size)
+    X = np.abs(sfft.rfft(x))
+    s = shaft_comb_speed(X, floor_curve(X, 48), FS / x.size, 17.5, search=0.08)
+    assert not s.found
+
+
+def test_discrete_line_removal_takes_a_carrier_forest_and_keeps_a_periodic_fault_comb():
+    fr, n = 13.3, int(FS * 4)
+    t = np.arange(n) / FS
+    rng = np.random.default_rng(2)
+    noise = 0.1 * rng.standard_normal(n)
+    # An inverter's carrier and its sidebands, on the bins of this 4 s record (0.25 Hz) so that each line
+    # is one bin (a line between bins leaks a little into the next few; those stay).
+    fr = 13.25
+    forest = sum(np.sin(2 * np.pi * (8000.0 + j * fr) * t) for j in range(-6, 7))
+    X = sfft.rfft(noise + forest)
+    df = FS / n
+    bpfo = 3.585 * fr
+    keep = ((bpfo * 0.97, bpfo * 1.03),)
+    Y = remove_discrete_lines_rfft(X, n, FS, low_hz=500.0, keep_spacings_hz=keep, shaft_spacing_hz=(fr * 0.92, fr * 1.08))
+    f = np.arange(X.size) * df
+    band = (f > 7900) & (f < 8100)
+    fl = floor_curve(np.abs(X), 48)
+    assert np.max(np.abs(X[band]) / fl[band]) > 100 and np.max(np.abs(Y[band]) / fl[band]) < 4.5
+    # A strictly periodic outer-race comb (no slip: every harmonic a discrete line) spaced by BPFO survives.
+    periodic = sum(np.sin(2 * np.pi * k * bpfo * t) for k in range(40, 80))
+    Z = sfft.rfft(noise + periodic)
+    W = remove_discrete_lines_rfft(Z, n, FS, low_hz=500.0, keep_spacings_hz=keep, shaft_spacing_hz=(fr * 0.92, fr * 1.08))
+    lines = np.rint(np.arange(40, 80) * bpfo / df).astype(int)
+    assert np.allclose(np.abs(W[lines]), np.abs(Z[lines]))
+
+
+def _outer_race(g, fr, fs, seconds, snr_db, rng, resonance=3500.0):
+    """Outer-race impacts (1 % slip) on a resonance in white noise at a wideband SNR, with shaft harmonics."""
+    n = int(fs * seconds)
+    f = defect_frequencies(g, fr)
+    fault = np.convolve(impact_train(n, fs, f.bpfo, rng, slip=0.01), ring(fs, resonance, 0.05))[:n]
+    background = rng.standard_normal(n) + _comb(fs, seconds, fr, 8, rng, amp=0.5)
+    fault *= np.sqrt(np.mean(background**2) / np.mean(fault**2) * 10 ** (snr_db / 10))
+    return fault + background
+
+
+@pytest.mark.parametrize("factor", [0.94, 0.97, 1.03, 1.06])
+def test_a_nominal_speed_a_few_per_cent_off_does_not_turn_one_fault_into_another(factor):
+    g = lookup_bearing("6205")
+    rng = np.random.default_rng(7)
+    fr = 29.5
+    x = _outer_race(g, fr, 12000.0, 6.0, -6.0, rng)
+    d = diagnose_signal(x, 12000.0, g, fr * factor)
+    assert d.fault == "outer_race", d.reason
+    assert abs(d.shaft_hz / fr - 1) < 0.002  # the speed the comb says, not the one given
+    assert d.provenance["speed"]["source"].startswith("shaft comb")
+
+
+def test_shaft_harmonics_with_a_slipping_neighbour_are_no_fault_on_a_near_integer_bearing():
+    # 6204: BPFO 3.05, BPFI 4.95, 2·BSF 3.98 orders. A healthy machine with a strong shaft comb and a
+    # belt-driven neighbour 0.8 % faster modulating the vibration: every defect window holds shaft-like
+    # lines, none is a fault.
+    g = lookup_bearing("6204")
+    rng = np.random.default_rng(11)
+    fs, seconds, fr = 20000.0, 8.0, 17.35
+    n = int(fs * seconds)
+    t = np.arange(n) / fs
+    carrier = rng.standard_normal(n)
+    mod = 1 + 0.3 * sum(np.cos(2 * np.pi * k * fr * t) / k for k in range(1, 8)) \
+        + 0.2 * sum(np.cos(2 * np.pi * k * fr * 1.008 * t) / k for k in range(1, 8))
+    x = carrier * mod + _comb(fs, seconds, fr, 8, rng, amp=1.0)
+    d = diagnose_signal(x, fs, g, 1000 / 60)
+    assert d.fault == "healthy", d.reason
+
+
+@pytest.mark.parametrize("snr_db", [-12.0, -16.0])
+def test_a_faint_fault_under_knocks_is_found_in_its_band_not_the_knocks(snr_db):
+    # Knocks ringing a high resonance are the most impulsive thing in the record (the kurtogram's band);
+    # the fault lives in another band. The band search finds it there.
+    g = lookup_bearing("6205")
+    rng = np.random.default_rng(5)
+    fs, fr, seconds = 25600.0, 25.0, 6.0
+    x = _outer_race(g, fr, fs, seconds, snr_db, rng, resonance=3000.0)
+    n = x.size
+    knocks = np.zeros(n)
+    knocks[rng.integers(0, n, 5)] = 40.0
+    x = x + np.convolve(knocks, ring(fs, 10000.0, 0.03))[:n]
+    d = diagnose_signal(x, fs, g, fr)
+    assert d.fault == "outer_race", d.reason
+    assert d.band_hz[0] <= 3000.0 <= d.band_hz[1]
+    assert d.provenance["kurtogram_sk"] > 1.0  # the knocks made the kurtogram's choice another band
+
+
+def test_synthetic_records_are_what_they_say():
+    kw = dict(bearing="6205", fs=25600.0, duration_s=3.0, knocks=False, speed_error=0.02)
+    r = synthetic_case(3, label="inner_race", snr_db=-10.0, **kw)
+    assert r.label == "inner_race" and r.fs == 25600.0 and r.geometry.name == "6205"
+    assert r.nominal_hz / r.shaft_hz == pytest.approx(1.02)
+    # The wideband SNR is the fault's power over the rest's: rebuild the fault by subtracting the
+    # healthy record of the same seed (the background draws come first, in the same order).
+    h = synthetic_case(3, label="healthy", **kw)
+    fault = r.x - h.x
+    assert 10 * np.log10(np.mean(fault**2) / np.mean(h.x**2)) == pytest.approx(-10.0, abs=1e-6)
+    # Same seed, same record.
+    assert np.array_equal(synthetic_case(3, label="inner_race", snr_db=-10.0, **kw).x, r.x)
+
+
+@pytest.mark.parametrize("seed", range(8))
+def test_no_false_alarm_on_healthy_synthetic_machines(seed):
+    # Shaft harmonics, a mesh tone with sidebands, coloured noise, knocks and electrical bursts: healthy.
+    r = synthetic_case(500 + seed, label="healthy", knocks=seed % 2 == 0)
+    d = diagnose_signal(r.x, r.fs, r.geometry, r.nominal_hz)
+    assert d.fault == "healthy", (r.details, d.reason)

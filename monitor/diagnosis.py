@@ -40,7 +40,7 @@ from scipy import fft as sfft
 from monitor.dsp.block import Block
 from monitor.dsp.envelope import EnvelopeSpectrum, ses_from_rfft
 from monitor.dsp.families import (FamilySpec, block_floor, decoy_specs, family_evidence, family_specs,
-                                  fundamental_window, line_excess, other_combs, shaft_mask_bins)
+                                  fundamental_window, line_excess, shaft_mask_bins)
 from monitor.dsp.kurtogram import Kurtogram, kurtogram_from_rfft
 from monitor.dsp.peaks import FamilyMatch, Line, floor_curve, match_family
 from monitor.dsp.speed import CombSpeed, shaft_comb_speed
@@ -245,7 +245,7 @@ class EnvelopeAssessor:
     matched (`monitor.dsp.peaks.match_family`) and lines shared between families are explained away
     (`explain_families`); a family's evidence E is its best over the bands. Two conditions make a fault:
     E ≥ ``detect_db`` in the exact spectrum, and, over the band search, its evidence beats the best decoy
-    family of its structure by ``margin_db`` (significance S, `BandSearch`). Log-odds against healthy:
+    family of its structure by ``margin_db`` (twice that without a shaft comb: significance S, `BandSearch`). Log-odds against healthy:
     min(E − detect_db, S − margin_db) / db_per_nat — positive only when both hold. A cage verdict needs the
     FTF family alone: FTF lines also appear as modulation of race and ball faults, so cage is scored only
     when no race or ball family is detected. Without a shaft comb (the speed not fixed), two families
@@ -265,21 +265,24 @@ class EnvelopeAssessor:
         pinned = ctx.speed is None or ctx.speed.found or cfg.speed_tolerance == 0
         best: dict[str, tuple[FamilyEvidence, EnvelopeSpectrum]] = {}
         for ses in ctx.candidates:
-            scored = score_band(ses, ctx.shaft_hz, search.families, cfg, ctx.tolerance, pinned,
-                                ctx.extras.get("other_combs_hz", ()))
+            scored = score_band(ses, ctx.shaft_hz, search.families, cfg, ctx.tolerance, pinned)
             for name, fe in scored.items():
                 if name not in best or fe.evidence_db > best[name][0].evidence_db:
                     best[name] = (fe, ses)
         scores: dict[str, float] = {}
         evidence: list[Evidence] = []
         notes: dict[str, Any] = {"families": {}}
+        # Without a shaft comb the search is wider and only a few decoys fit beside the families' windows:
+        # their best estimates the search's reach less well, so the margin over it doubles.
+        margin = cfg.margin_db if pinned else 2.0 * cfg.margin_db
+        notes["margin_db"] = margin
         detected: dict[str, float] = {}
         chosen: dict[str, str] = {}
         for label, fams in LABEL_FAMILIES.items():
             z_best, pick = -math.inf, fams[0]
             for fam in fams:
                 fe = best[fam][0]
-                z = min(fe.evidence_db - cfg.detect_db, sig[fam] - cfg.margin_db) / cfg.db_per_nat
+                z = min(fe.evidence_db - cfg.detect_db, sig[fam] - margin) / cfg.db_per_nat
                 notes["families"][fam] = {
                     "evidence_db": round(fe.evidence_db, 2), "significance_db": round(sig[fam], 2),
                     "null_db": round(null[fam], 2), "gated": fe.gated, "explained_away": list(fe.explained_away),
@@ -444,7 +447,7 @@ def _family_db(harmonics: Sequence[Line], sidebands: Sequence[Line], line_db: fl
 
 
 def score_band(ses: EnvelopeSpectrum, shaft_hz: float, specs: Sequence[FamilySpec], cfg: DiagnosisConfig,
-               tolerance: float, pinned: bool, combs_hz: tuple[float, ...] = ()) -> dict[str, FamilyEvidence]:
+               tolerance: float, pinned: bool) -> dict[str, FamilyEvidence]:
     """Every family matched in one band's envelope spectrum, shaft harmonics masked, lines explained away.
 
     With the speed fixed (``pinned``) each fundamental is searched within ±``tolerance`` of the kinematic
@@ -456,13 +459,7 @@ def score_band(ses: EnvelopeSpectrum, shaft_hz: float, specs: Sequence[FamilySpe
     floor = floor_curve(ses.amplitude, 80)
     amp = ses.amplitude
     if pinned:
-        # Other rotations near the shaft's, as this band shows them (monitor.dsp.families.other_combs).
-        with np.errstate(divide="ignore", invalid="ignore"):
-            snr_db = 20.0 * np.log10(np.maximum(amp, 1e-300) / np.maximum(floor, 1e-300))
-        here = other_combs(snr_db, ses.bin_hz, shaft_hz, max(cfg.speed_tolerance, 0.02),
-                           line_db=20.0 * math.log10(cfg.line_snr))
-        mask = shaft_mask_bins(amp.size, ses.bin_hz, shaft_hz, ses.resolution_hz, accuracy=cfg.shaft_mask_accuracy,
-                               combs_hz=tuple(combs_hz) + tuple(here))
+        mask = shaft_mask_bins(amp.size, ses.bin_hz, shaft_hz, ses.resolution_hz, accuracy=cfg.shaft_mask_accuracy)
         amp = np.where(mask, np.minimum(amp, floor), amp)
     matches: dict[str, FamilyMatch] = {}
     for spec in specs:
@@ -679,12 +676,13 @@ def healthy_reason(notes: dict[str, Any], cfg: DiagnosisConfig) -> str:
     fams = notes.get("families", {})
     if not fams:
         return "no defect family stands out of the envelope noise floor"
+    margin = notes.get("margin_db", cfg.margin_db)
     name, top = max(fams.items(), key=lambda kv: min(kv[1]["evidence_db"] - cfg.detect_db,
-                                                      kv[1]["significance_db"] - cfg.margin_db))
+                                                      kv[1]["significance_db"] - margin))
     label = {"ball_bsf": "ball (BSF)"}.get(name, name.replace("_", " "))
     return (f"no defect family stands out: the closest, {label}, has {top['evidence_db']:.1f} dB of line evidence "
             f"(needs {cfg.detect_db:g}) and {top['significance_db']:+.1f} dB over the best decoy family "
-            f"(needs {cfg.margin_db:+g})")
+            f"(needs {margin:+g})")
 
 
 def diagnose_block(block: Block, geometry: BearingGeometry, shaft_hz: float, **kwargs: Any) -> Diagnosis:
@@ -732,10 +730,10 @@ def analyse(x: np.ndarray, fs: float, geometry: BearingGeometry, shaft_hz: float
         work = remove_shaft_harmonics_rfft(spectrum, n, fs, fr, floor=mag_floor) if pinned else spectrum
         # Discrete lines in the bands the envelope is taken from (an inverter's carrier, gear mesh), except
         # combs spaced like a defect family (a fault without slip).
-        keep = tuple(tuple(o * fr for o in fundamental_window(f.order, tolerance, shaft_known=pinned))
-                     for f in family_specs(geometry))
+        windows = {f.name: tuple(o * fr for o in fundamental_window(f.order, tolerance, shaft_known=pinned))
+                   for f in family_specs(geometry)}
         work = remove_discrete_lines_rfft(work, n, fs, low_hz=cfg.band_low_factor * f_hi, floor=mag_floor,
-                                          keep_spacings_hz=keep,
+                                          keep_spacings_hz=tuple(windows.values()),
                                           shaft_spacing_hz=(fr * (1 - cfg.speed_tolerance), fr * (1 + cfg.speed_tolerance)))
     elif cfg.prewhiten == "cepstral":
         work = cepstral_prewhiten_rfft(spectrum, n)
@@ -757,15 +755,8 @@ def analyse(x: np.ndarray, fs: float, geometry: BearingGeometry, shaft_hz: float
     band, band_rule = kg.band_hz, "kurtogram"
     if kg.max_sk < cfg.sk_sigmas * 2.0 / math.sqrt(max(m_best, 1.0)):
         band, band_rule = (cfg.band_low_factor * f_hi, 0.5 * fs), "wide (no significant spectral kurtosis)"
-    # Other rotations near the shaft's (a belt-driven shaft, a second rotor): their harmonics in the
-    # envelope of the kurtogram's band are masked with the shaft's (monitor.dsp.families.other_combs).
     first = ses_from_rfft(work, n, fs, band, f_max_hz=f_max)
-    combs: tuple[float, ...] = ()
-    if pinned and cfg.speed_tolerance > 0:
-        fl0 = floor_curve(first.amplitude, 80)
-        combs = tuple(other_combs(20.0 * np.log10(np.maximum(first.amplitude, 1e-300) / np.maximum(fl0, 1e-300)),
-                                  first.bin_hz, fr, cfg.speed_tolerance, line_db=20.0 * math.log10(cfg.line_snr)))
-    search = search_bands(kg, geometry, fr, cfg, tolerance, pinned, combs)
+    search = search_bands(kg, geometry, fr, cfg, tolerance, pinned)
     # Candidate bands for the exact spectra: the kurtogram's (or the wide band), and the best band of each
     # of the (at most two) families that stand highest above their decoys in the search.
     cand = [tuple(band)]
@@ -781,12 +772,11 @@ def analyse(x: np.ndarray, fs: float, geometry: BearingGeometry, shaft_hz: float
     ses = spectra[1] if len(spectra) > 1 else spectra[0]
     ses_floor = floor_curve(ses.amplitude, 80)
     return AnalysisContext(np.asarray(x), fs, geometry, shaft_hz, fr, freqs, spectrum, work, kg, ses, cfg,
-                           {"ses_floor": ses_floor, "band_rule": band_rule, "other_combs_hz": combs}, speed, search,
-                           spectra, tolerance)
+                           {"ses_floor": ses_floor, "band_rule": band_rule}, speed, search, spectra, tolerance)
 
 
 def search_bands(kg: Kurtogram, geometry: BearingGeometry, shaft_hz: float, cfg: DiagnosisConfig,
-                 tolerance: float, pinned: bool, combs_hz: tuple[float, ...] = ()) -> BandSearch:
+                 tolerance: float, pinned: bool) -> BandSearch:
     """Every family and decoy family scored in every band of the kurtogram's tree (`BandSearch`).
 
     The bands' squared envelope spectra come with the kurtogram (`monitor.dsp.kurtogram.BandEnvelopes`);
@@ -808,8 +798,7 @@ def search_bands(kg: Kurtogram, geometry: BearingGeometry, shaft_hz: float, cfg:
     # straddling that edge has a floor of 0: no line can be judged there.
     snr_db[floor <= 0] = 0.0
     if pinned:
-        mask = shaft_mask_bins(amp.shape[1], env.step_hz, shaft_hz, env.step_hz, accuracy=cfg.shaft_mask_accuracy,
-                               combs_hz=combs_hz)
+        mask = shaft_mask_bins(amp.shape[1], env.step_hz, shaft_hz, env.step_hz, accuracy=cfg.shaft_mask_accuracy)
         snr_db[:, mask] = 0.0
     kw = dict(harmonics=cfg.harmonics, tolerance=tolerance, line_db=20.0 * math.log10(cfg.line_snr),
               gate_db=20.0 * math.log10(cfg.gate_snr), sideband_weight=cfg.sideband_weight,

@@ -160,13 +160,16 @@ def _trials(args, factory, rig, train_windows) -> dict:
     from monitor.fusion import ClassifierAssessor, fused_diagnosis
 
     ca = ClassifierAssessor(m, {"sha256": "rig+data"}, window_s=args.window_s)
+    from monitor.diagnosis import DiagnosisConfig
+
+    exact = DiagnosisConfig(speed_tolerance=0.02)  # the rig runs at its set speed: known, as a tacho knows it
     for n, trial in TRIALS.items():
         sim = simulate(params, trial.defects, rpm=trial.rpm, duration_s=2.0, fs=25_600.0, sensor=True)
         x = sim.accel_ms2[:, 0]
         row = {"trial": n, "rpm": trial.rpm, "true": trial.expected_fault}
         for key, parts in ABLATION.items():
             d = fused_diagnosis(x, sim.fs, params.bearing, trial.rpm / 60.0, parts=parts, classifier=ca,
-                                provenance={"source": f"trial {n}"})
+                                provenance={"source": f"trial {n}"}, config=exact)
             row[key] = d.fault
             row[key + "_confidence"] = round(d.confidence, 3)
         rows[str(n)] = row

@@ -173,7 +173,7 @@ def shaft_mask_bins(n_bins: int, step_hz: float, shaft_hz: float, resolution_hz:
                     accuracy: float = 0.002, f_max_hz: float | None = None,
                     combs_hz: tuple[float, ...] = ()) -> np.ndarray:
     """Boolean mask (n_bins,) of the bins within ±(1.5 resolution bins + ``accuracy``·k·f) of every
-    harmonic k·f of the shaft speed and of the other combs found (`other_combs`): a line there is a
+    harmonic k·f of the shaft speed (and of ``combs_hz``, other rotations' speeds): a line there is a
     rotation's, whatever family it falls in. ``accuracy`` covers the speed's error and drift over the
     record (a comb-refined speed is good to ~1e-3)."""
     if not (shaft_hz > 0 and step_hz > 0):
@@ -347,45 +347,3 @@ def block_floor(amplitude: np.ndarray, block_bins: int) -> np.ndarray:
     out[:, nb * b:] = med[:, -1:]
     return out
 
-
-def other_combs(snr_db: np.ndarray, step_hz: float, shaft_hz: float, search: float, *, harmonics: int = 10,
-                line_db: float = 9.54, min_present: int = 5, exclude: float = 0.004,
-                max_combs: int = 2) -> list[float]:
-    """Fundamentals (Hz) of harmonic combs in an envelope spectrum near the shaft speed but not at it.
-
-    A belt-driven shaft, a second rotor or a motor turning a little faster or slower than the monitored
-    shaft modulates the vibration at its own rate: its harmonics k·f2 sit a fraction of a per cent away
-    from the shaft harmonics k·fr and, on a bearing whose defect orders are near integers (a 6204's BPFO
-    3.05, BPFI 4.95), inside the defect families' slip windows. Such a comb is told from a defect family by
-    its breadth: at least ``min_present`` of its first ``harmonics`` harmonics stand ``line_db`` above their
-    floor (the largest bin within ±1 bin), where a defect family supplies at most every third one of a comb
-    through its own harmonics. Searched within ``shaft_hz·(1 ± search)``, outside ±``exclude`` of the shaft
-    speed itself; the strongest ``max_combs`` (by the number of harmonics present, then their mean dB).
-
-    Parameters
-    ----------
-    snr_db : ndarray, shape (k,)
-        Line-to-floor ratio (dB) of an envelope spectrum on a grid of ``step_hz`` from 0 Hz.
-    """
-    s = np.asarray(snr_db, dtype=float)
-    k = s.size
-    hmax = int(min(harmonics, (k - 2) * step_hz // (shaft_hz * (1 + search))))
-    if hmax < min_present or search <= 0:
-        return []
-    h = np.arange(1, hmax + 1, dtype=float)
-    n_grid = int(2 * math.ceil(search * shaft_hz * hmax / (0.5 * step_hz))) + 1
-    scales = np.linspace(1.0 - search, 1.0 + search, n_grid)
-    pos = np.clip(np.rint(np.outer(scales, h) * shaft_hz / step_hz).astype(int), 1, k - 2)
-    a3 = np.maximum(np.maximum(s[pos], s[pos - 1]), s[pos + 1])
-    present = (a3 >= line_db).sum(axis=1)
-    mean = np.clip(a3, 0.0, 30.0).mean(axis=1)
-    key = present + mean / 100.0
-    out: list[float] = []
-    for i in np.argsort(-key):
-        if present[i] < min_present or len(out) >= max_combs:
-            break
-        f = float(scales[i] * shaft_hz)
-        if abs(f / shaft_hz - 1.0) <= exclude or any(abs(f / g - 1.0) <= exclude for g in out):
-            continue
-        out.append(f)
-    return out

@@ -257,7 +257,7 @@ class CombSpeed:
     found : bool
         A clear comb: at least half of the harmonics, the fundamental among them, stand ``line_db`` above
         their floor, their mean (each clipped to [0, ``cap_db``]) reaches ``min_mean_db``, and the
-        fundamental is the strongest line of the search range.
+        fundamental is within 10 dB of the strongest line of the search range.
     mean_db : float
         That mean at the best fundamental.
     present, harmonics : int
@@ -343,18 +343,20 @@ def shaft_comb_speed(magnitude: np.ndarray, floor: np.ndarray, df: float, nomina
         runner_hz, runner_db = float(scales[r] * nominal_hz), float(score[r])
     else:
         runner_hz, runner_db = float(nominal_hz), 0.0
-    # The fundamental must be there, and be the strongest line of the search range: unbalance puts the
+    # The fundamental must be there, and near the strongest line of the search range: unbalance puts the
     # largest line near the nominal speed at 1×fr on every machine, while a comb made of other lines'
     # harmonics (the rig's varying-compliance line Nb·FTF ≈ 3.2 fr and its multiples, read as the 3rd,
-    # 6th, ... harmonics of a speed 5 % off) has at most a weak line at its fundamental.
+    # 6th, ... harmonics of a speed 5 % off) has at most a weak line at its fundamental (12 dB below).
     lo_i = max(1, int(np.floor(nominal_hz * (1 - search) / df)))
     hi_i = min(top, int(np.ceil(nominal_hz * (1 + search) / df)) + 1)
     with np.errstate(divide="ignore", invalid="ignore"):
         ratio = mag[lo_i:hi_i] / fl[lo_i:hi_i]
-    strongest_hz = (lo_i + int(np.argmax(np.where(np.isfinite(ratio), ratio, 0.0)))) * df
-    at_strongest = abs(scales[b] * nominal_hz - strongest_hz) <= max(2.0 * df, 0.002 * strongest_hz)
+    strongest_db = 20.0 * np.log10(max(float(np.nanmax(np.where(np.isfinite(ratio), ratio, 0.0))), 1e-12))
+    # Within 10 dB of the strongest: an inner-race fault's lattice puts lines near fr too (BPFI − 4·fr is
+    # 0.95 fr on a 6204), which may outgrow it.
+    near_strongest = bool(db[b, 0] >= strongest_db - 10.0)
     found = (present >= (hmax + 1) // 2 and best_score >= min_mean_db and bool(db[b, 0] >= line_db)
-             and at_strongest)
+             and near_strongest)
     hz = float(scales[b] * nominal_hz) if found else float(nominal_hz)
     return CombSpeed(hz, float(nominal_hz), bool(found), best_score, present, hmax, runner_hz, runner_db,
                      float(search))

@@ -178,14 +178,17 @@ def remove_discrete_lines_rfft(
                 lo = np.searchsorted(f, f + a - 1.5 * df, side="left")
                 hi = np.searchsorted(f, f + b + 1.5 * df, side="right")
                 keep |= hi > lo
-    if peaks.size > 1 and shaft_spacing_hz is not None:
+    def spaced(windows) -> np.ndarray:
         f = peaks * df
-        s_lo, s_hi = shaft_spacing_hz
-        forest = np.zeros(peaks.size, dtype=bool)
-        for a, b in ((s_lo, s_hi), (-s_hi, -s_lo)):
-            forest |= (np.searchsorted(f, f + b + 1.5 * df, side="right")
-                       > np.searchsorted(f, f + a - 1.5 * df, side="left"))
-        keep &= ~forest
+        out = np.zeros(peaks.size, dtype=bool)
+        for s_lo, s_hi in windows:
+            for a, b in ((s_lo, s_hi), (-s_hi, -s_lo)):
+                out |= (np.searchsorted(f, f + b + 1.5 * df, side="right")
+                        > np.searchsorted(f, f + a - 1.5 * df, side="left"))
+        return out
+
+    if peaks.size > 1 and shaft_spacing_hz is not None:
+        keep &= ~spaced([shaft_spacing_hz])
     drop = peaks[~keep]
     out = spectrum.copy()
     # The line and the bins either side of it (a line between bins shares its energy with its neighbour).

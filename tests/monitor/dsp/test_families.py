@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from monitor.dsp.families import (FamilySpec, block_floor, decoy_specs, family_evidence, family_specs,
-                                  fundamental_window, line_excess, other_combs, shaft_mask_bins)
+                                  fundamental_window, line_excess, shaft_mask_bins)
 from simulator import lookup_bearing
 from simulator.kinematics import defect_frequencies
 
@@ -115,17 +115,3 @@ def test_block_floor_is_the_median_of_each_block():
     for r in range(3):
         for b in range(5):
             assert np.all(fl[r, 40 * b: 40 * (b + 1)] == np.median(a[r, 40 * b: 40 * (b + 1)]))
-
-
-def test_other_combs_finds_a_second_rotation_but_not_a_defect_family():
-    step, fr = 0.1, 20.0
-    k = 4000
-    s = np.zeros(k)
-    for h in range(1, 11):  # a belt-driven neighbour 1.5 % faster: 10 harmonics
-        s[int(round(h * fr * 1.015 / step))] = 20.0
-    assert other_combs(s, step, fr, 0.08) == [pytest.approx(20.3, abs=0.02)]
-    # A defect family near an integer (BPFO 3.05 fr, three harmonics) is no comb: 3 of 10 harmonics.
-    s = np.zeros(k)
-    for h in (1, 2, 3):
-        s[int(round(h * 3.05 * fr / step))] = 30.0
-    assert other_combs(s, step, fr, 0.08) == []

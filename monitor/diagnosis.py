@@ -517,7 +517,7 @@ def _as_evidence(m: FamilyMatch, fault: str, line_snr: float) -> list[Evidence]:
 
 
 def fuse(assessments: Sequence[Assessment], weights: Sequence[float],
-         candidates: Sequence[str] | None = None) -> dict[str, float]:
+         candidates: Sequence[str] | None = None, clears: Sequence[bool] | None = None) -> dict[str, float]:
     """Softmax of the weighted sum of per-fault log-odds, with healthy as the 0 reference.
 
     ``candidates``: the faults the first assessment (the envelope: physics) gives a line family of their
@@ -525,17 +525,33 @@ def fuse(assessments: Sequence[Assessment], weights: Sequence[float],
     assessment may add to a candidate's log-odds either way, but to any other fault only a negative
     amount: a learned part can re-rank the faults the physics supports, or make a fault less likely,
     never make a fault out of a record with no line of it. None: no such rule (a plain sum).
+
+    ``clears`` (per assessment): whether it may also take a fault the envelope detected down to healthy —
+    the response surface may (it exists to tell the healthy varying-compliance line from an outer-race
+    spall at BPFO, PAPER.md §2); a classifier may not (judged by machine, it lowered real faults on a bench
+    it had not seen: docs/classifiers.md). Where the sum says healthy only because of such a part, its
+    negative log-odds on the supported faults are left out.
     """
-    total = {k: 0.0 for k in FAULTS}
+    def total_of(skip_negative: bool) -> dict[str, float]:
+        total = {k: 0.0 for k in FAULTS}
+        for i, (a, w) in enumerate(zip(assessments, weights)):
+            for k, v in a.scores.items():
+                if k not in total:
+                    raise InputError(f"assessor {a.assessor} scored unknown fault {k!r}")
+                c = w * v
+                if i > 0 and allowed is not None and k not in allowed:
+                    c = min(c, 0.0)
+                if skip_negative and i > 0 and clears is not None and not clears[i] and k in allowed:
+                    c = max(c, 0.0)
+                total[k] += c
+        return total
+
     allowed = None if candidates is None else set(candidates)
-    for i, (a, w) in enumerate(zip(assessments, weights)):
-        for k, v in a.scores.items():
-            if k not in total:
-                raise InputError(f"assessor {a.assessor} scored unknown fault {k!r}")
-            c = w * v
-            if i > 0 and allowed is not None and k not in allowed:
-                c = min(c, 0.0)
-            total[k] += c
+    total = total_of(False)
+    if allowed and max(total.values()) <= 0.0:
+        held = total_of(True)
+        if max(held.values()) > 0.0:
+            total = held
     logits = {"healthy": 0.0, **total}
     top = max(logits.values())
     ex = {k: math.exp(v - top) for k, v in logits.items()}
@@ -617,7 +633,8 @@ def diagnose_signal(
     results = [a(ctx) for a in all_assessors]
     env_notes = results[0].notes
     candidates = env_notes["supported"] if env_notes.get("detected") else []
-    probs = fuse(results, [getattr(a, "weight", 1.0) for a in all_assessors], candidates)
+    probs = fuse(results, [getattr(a, "weight", 1.0) for a in all_assessors], candidates,
+                 [True] + [bool(getattr(a, "clears", False)) for a in all_assessors[1:]])
     fault = max(probs, key=probs.get)
     for a in all_assessors[1:]:
         versions[a.name] = a.version

@@ -49,6 +49,8 @@ class RsmAssessor:
     """
 
     name = "rsm"
+    #: The response surface may take a fault the envelope detected down to healthy (`monitor.diagnosis.fuse`).
+    clears = True
 
     def __init__(self, surfaces=None, *, axis: str = "vertical", scale_to_g: float = 1.0, sensor: bool = True,
                  weight: float = 1.0, max_score: float = 20.0, max_reduced_chi2: float = 10.0):

@@ -130,10 +130,16 @@ def test_fusion_hook_adds_log_odds_of_the_faults_the_envelope_supports():
     ratio = np.log(more.probabilities["outer_race"] / more.probabilities["healthy"]) - np.log(
         alone.probabilities["outer_race"] / alone.probabilities["healthy"])
     assert ratio == pytest.approx(2.0, abs=1e-9)
-    # Evidence against a fault always counts (a part may make a fault less likely, e.g. the response
-    # surface where the healthy varying-compliance line sits at BPFO).
+    # Evidence against a fault counts: it lowers the confidence; a part that may clear a detected fault
+    # (the response surface, where the healthy varying-compliance line sits at BPFO) takes it to healthy,
+    # one that may not (a classifier) leaves the detected fault the verdict.
     less = diagnose_signal(x, FS, G, FR, assessors=[Opinion({"outer_race": -60.0})])
-    assert less.fault == "healthy"
+    assert less.fault == "outer_race" and less.confidence == pytest.approx(alone.confidence)
+    mild = diagnose_signal(x, FS, G, FR, assessors=[Opinion({"outer_race": -1.0})])
+    assert mild.fault == "outer_race" and mild.probabilities["outer_race"] < alone.probabilities["outer_race"]
+    clearing = Opinion({"outer_race": -60.0})
+    clearing.clears = True
+    assert diagnose_signal(x, FS, G, FR, assessors=[clearing]).fault == "healthy"
 
 
 def test_json_round_trip():

@@ -530,9 +530,13 @@ def fuse(assessments: Sequence[Assessment], weights: Sequence[float],
     the response surface may (it exists to tell the healthy varying-compliance line from an outer-race
     spall at BPFO, PAPER.md §2); a classifier may not (judged by machine, it lowered real faults on a bench
     it had not seen: docs/classifiers.md). Where the sum says healthy only because of such a part, its
-    negative log-odds on the supported faults are left out.
+    negative log-odds on the supported faults are left out — unless a part that may clear speaks against
+    the same fault (then they agree, and both count).
     """
     def total_of(skip_negative: bool) -> dict[str, float]:
+        # Faults a clearing part speaks against: there the other parts' negative votes count as well.
+        cleared = {k for i, a in enumerate(assessments) if i > 0 and clears is not None and clears[i]
+                   for k, v in a.scores.items() if v < 0}
         total = {k: 0.0 for k in FAULTS}
         for i, (a, w) in enumerate(zip(assessments, weights)):
             for k, v in a.scores.items():
@@ -541,7 +545,8 @@ def fuse(assessments: Sequence[Assessment], weights: Sequence[float],
                 c = w * v
                 if i > 0 and allowed is not None and k not in allowed:
                     c = min(c, 0.0)
-                if skip_negative and i > 0 and clears is not None and not clears[i] and k in allowed:
+                if (skip_negative and i > 0 and clears is not None and not clears[i] and k in allowed
+                        and k not in cleared):
                     c = max(c, 0.0)
                 total[k] += c
         return total

@@ -228,3 +228,32 @@ def test_analyse_and_measure_shares_the_fft_and_changes_nothing():
     assert mg["velocity_rms_mm_s"] == pytest.approx(measure(xg, fs, "g", shaft, iso)["velocity_rms_mm_s"], rel=1e-12)
     with pytest.raises(InputError):  # a bad window is refused as the diagnosis refuses it
         analyse_and_measure(np.full(x.size, np.nan), fs, g, shaft)
+
+
+def test_the_shipped_classifier_knows_what_it_has_not_seen():
+    # The novelty test (models.classifiers.novelty_ratio) on the shipped model: a bundled CWRU excerpt
+    # (of a bench it was trained on) is in its domain; a gearbox — a 60-tooth mesh with its shaft
+    # sidebands, the kind of machine it has never seen, and whose envelope is all shaft lines — is not,
+    # and there the classifier abstains and says why, while the envelope still decides.
+    from pathlib import Path
+
+    from monitor.diagnosis import DiagnosisConfig, analyse
+    from monitor.fusion import shipped_classifier
+    from monitor.readers import read_recording
+    from simulator.geometry import lookup_bearing
+
+    ca = shipped_classifier()
+    g = lookup_bearing("6205")
+    path = Path(__file__).resolve().parents[2] / "monitor" / "samples" / "cwru_ir007_1hp.npz"
+    rec = read_recording(path)
+    seen = ca(analyse(rec.samples, rec.fs, g, rec.rpm / 60.0, DiagnosisConfig()))
+    assert seen.notes["applicable"] and seen.notes["novelty"] < 1.0
+    fs, fr = 25600.0, 25.0
+    t = np.arange(int(2 * fs)) / fs
+    gearbox = sum(np.sin(2 * np.pi * (60 + j) * fr * t) / (1 + abs(j)) for j in range(-3, 4))
+    gearbox = gearbox + 0.1 * np.random.default_rng(0).standard_normal(t.size)
+    other = ca(analyse(gearbox, fs, g, fr, DiagnosisConfig()))
+    assert other.notes["out_of_range"] and other.notes["novelty"] > 1.0 and other.scores == {}
+    assert "farther from the training windows" in other.notes["reasons"][0]
+    d = fused_diagnosis(gearbox, fs, g, fr)
+    assert "classifier" not in d.provenance["fusion"]["part_probabilities"] and d.fault == "healthy"

@@ -59,10 +59,26 @@ def hang():
     time.sleep(3600)
 
 
-def warm_up_unless(marker):
-    """Warm-up that fails while the file ``marker`` exists (a replacement that cannot start)."""
+def hang_deaf_to_sigterm(started):
+    """A call stuck in code that ignores SIGTERM (as native code holding a signal mask would): only SIGKILL
+    ends its process. Creates the file ``started`` once SIGTERM is ignored."""
+    import signal
+    import time
+    from pathlib import Path
+
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    Path(started).touch()
+    time.sleep(3600)
+
+
+def warm_up_unless(marker, attempts=None):
+    """Warm-up that fails while the file ``marker`` exists (a replacement that cannot start); each warm-up
+    (each process the pool starts) adds a line to the file ``attempts`` if given."""
     import os
 
+    if attempts is not None:
+        with open(attempts, "a") as f:
+            f.write(f"{os.getpid()}\n")
     if os.path.exists(marker):
         raise RuntimeError(f"{marker} exists")
 

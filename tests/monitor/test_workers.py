@@ -5,8 +5,9 @@ from __future__ import annotations
 
 import os
 import signal
+import sys
 import threading
-import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -14,8 +15,39 @@ import pytest
 from monitor import workers
 from monitor.workers import WorkerLost, WorkerPool
 from simulator.errors import BearingMonitorError
-from worker_analyses import (fail, hang, pid_and_sum, scale_in_place, slow, unpicklable_result, warm_up_that_fails,
-                             warm_up_unless, where_from)
+from testkit import wait_for
+from worker_analyses import (fail, hang, hang_deaf_to_sigterm, pid_and_sum, scale_in_place, slow, unpicklable_result,
+                             warm_up_that_fails, warm_up_unless, where_from)
+
+
+def _waiting_for_answers(threads) -> bool:
+    """Each thread is blocked reading its call's answer from the pipe (`Connection._recv`): its call has
+    been sent. The event the tests wait for instead of sleeping "long enough" for the threads to get there."""
+    frames = sys._current_frames()
+    return all(t.ident in frames and frames[t.ident].f_code.co_name == "_recv" for t in threads)
+
+
+def _dead(pid: int) -> bool:
+    """The process has ended (a zombie until its parent reaps it, or gone): a signal sent was delivered."""
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] in ("Z", "X")
+    except (FileNotFoundError, ProcessLookupError):
+        return True
+
+
+def _in_thread(fn, *args):
+    """Start ``fn(*args)`` in a thread; returns (thread, outcome list that gets its result or exception)."""
+    outcome = []
+
+    def target():
+        try:
+            outcome.append(fn(*args))
+        except BaseException as exc:  # noqa: BLE001 - handed to the test
+            outcome.append(exc)
+
+    t = threading.Thread(target=target, daemon=True)
+    t.start()
+    return t, outcome
 
 
 def test_calls_errors_and_slots():
@@ -124,22 +156,14 @@ def test_a_dead_process_is_replaced_once_and_the_other_goes_on():
     pool = WorkerPool(2, 4, on_restart=restarts.append)
     try:
         first, second = pool.pids()
-        lost = []
-
-        def call(slot):
-            try:
-                pool.run(slot, slow, 5.0)
-            except WorkerLost:
-                lost.append(slot)
-
-        threads = [threading.Thread(target=call, args=(s,)) for s in (0, 2)]  # slots 0 and 2: process 0
-        for t in threads:
-            t.start()
-        time.sleep(0.5)
+        calls = [_in_thread(pool.run, s, hang) for s in (0, 2)]  # slots 0 and 2: process 0
+        # both calls sent (one running, one waiting in its pipe) before the kill: a call sent after it
+        # would find the process dead and go to its successor
+        assert wait_for(lambda: _waiting_for_answers([t for t, _ in calls]), 30)
         os.kill(first, signal.SIGKILL)
-        for t in threads:
+        for t, _ in calls:
             t.join(30)
-        assert sorted(lost) == [0, 2] and restarts == [-signal.SIGKILL]
+        assert [type(out[0]) for _, out in calls] == [WorkerLost, WorkerLost] and restarts == [-signal.SIGKILL]
         new = pool.pids()[0]
         assert new not in (first, second) and pool.pids()[1] == second
         assert pool.run(0, pid_and_sum, [2.0]) == (new, 2.0)
@@ -154,13 +178,14 @@ def test_a_hung_call_is_cut_off_and_its_process_replaced():
     """An analysis that never returns (a hang in native code): after ``call_timeout_s`` the call is lost,
     the process killed and replaced; without it the slot, and every slot of that process, hung for good."""
     restarts = []
-    pool = WorkerPool(1, 2, on_restart=restarts.append, call_timeout_s=1.0)
+    pool = WorkerPool(1, 2, on_restart=restarts.append, call_timeout_s=3.0)
     try:
         (old,) = pool.pids()
-        t = time.monotonic()
-        with pytest.raises(WorkerLost, match="more than 1 s"):
-            pool.run(0, hang)
-        assert 1.0 <= time.monotonic() - t < 10.0
+        # a call inside its limit is answered (0.3 s of the 3 s: room for a loaded machine's scheduling)
+        assert pool.run(0, slow, 0.3) == 0.3 and restarts == []
+        call, outcome = _in_thread(pool.run, 0, hang)
+        call.join(60)  # the hang is an hour: at this deadline only a call that was cut off has returned
+        assert not call.is_alive() and isinstance(outcome[0], WorkerLost) and "more than 3 s" in str(outcome[0])
         assert restarts == [-signal.SIGTERM] and pool.pids() != [old]
         assert pool.run(1, pid_and_sum, [5.0]) == (pool.pids()[0], 5.0)  # the other slot works again
     finally:
@@ -170,23 +195,36 @@ def test_a_hung_call_is_cut_off_and_its_process_replaced():
 def test_a_replacement_that_cannot_start_is_retried_with_back_off(tmp_path):
     """The process dies and its replacement cannot warm up: that call fails, the next ones fail at once
     (no new process per window) until the back-off has passed, then a replacement starts and answers."""
-    marker = tmp_path / "broken"
+    marker, attempts = tmp_path / "broken", tmp_path / "warm-ups"
     restarts = []
-    pool = WorkerPool(1, 1, initializer=warm_up_unless, initargs=(str(marker),), on_restart=restarts.append)
+    pool = WorkerPool(1, 1, initializer=warm_up_unless, initargs=(str(marker), str(attempts)),
+                      on_restart=restarts.append)
+
+    def warm_ups():  # processes started so far, each one warm-up
+        return len(attempts.read_text().splitlines())
+
     try:
         marker.touch()
-        os.kill(pool.pids()[0], signal.SIGKILL)
-        time.sleep(0.2)
+        (pid,) = pool.pids()
+        os.kill(pid, signal.SIGKILL)
+        assert wait_for(lambda: _dead(pid), 30)
         with pytest.raises(BearingMonitorError, match="did not start"):  # found dead: the restart fails
             pool.run(0, pid_and_sum, [1.0])
-        t = time.monotonic()
-        with pytest.raises(WorkerLost, match="next attempt"):
-            pool.run(0, pid_and_sum, [1.0])
-        assert time.monotonic() - t < 0.5 and restarts == []
+        assert warm_ups() == 2  # the first process and the replacement that failed
+        for _ in range(3):  # during the back-off: refused at once, no new process per window
+            with pytest.raises(WorkerLost, match="next attempt"):
+                pool.run(0, pid_and_sum, [1.0])
+        assert warm_ups() == 2 and restarts == []
         marker.unlink()
-        time.sleep(1.2)  # the first back-off is 1 s
-        assert pool.run(0, pid_and_sum, [1.0])[1] == 1.0  # replaced first, then answered: nothing lost
-        assert len(restarts) == 1
+
+        def answered():  # refused until the first back-off (1 s) has passed, then replaced and answered
+            try:
+                return pool.run(0, pid_and_sum, [1.0])[1] == 1.0
+            except WorkerLost:
+                return False
+
+        assert wait_for(answered, 30)
+        assert warm_ups() == 3 and len(restarts) == 1  # one replacement, started on the first call after it
     finally:
         pool.close()
 
@@ -196,13 +234,24 @@ def test_a_process_that_cannot_warm_up_fails_the_start():
         WorkerPool(1, 2, initializer=warm_up_that_fails, start_timeout_s=30)
 
 
-def test_close_ends_every_process_quickly():
+def test_close_ends_every_process_even_one_stuck_in_a_call(tmp_path):
+    """close() does not wait for a call to finish: an idle process ends on SIGTERM, one stuck in a call that
+    ignores SIGTERM is killed when close's time is up, and both are reaped; the stuck call is lost."""
     pool = WorkerPool(2, 2)
     pids = pool.pids()
-    t = time.monotonic()
-    pool.close()
-    assert time.monotonic() - t < 1.0
-    for pid in pids:
-        with pytest.raises(ProcessLookupError):  # reaped, not a zombie
-            os.kill(pid, 0)
-    pool.close()  # idempotent
+    started = tmp_path / "started"
+    try:
+        call, outcome = _in_thread(pool.run, 0, hang_deaf_to_sigterm, str(started))
+        assert wait_for(started.exists, 30)
+        closing, _ = _in_thread(pool.close)
+        closing.join(60)  # the call would hold its process for an hour: close has returned only if it killed it
+        call.join(30)
+        assert not closing.is_alive() and not call.is_alive() and isinstance(outcome[0], WorkerLost)
+        for pid in pids:
+            with pytest.raises(ProcessLookupError):  # reaped, not a zombie
+                os.kill(pid, 0)
+        pool.close()  # idempotent
+    finally:  # if close failed to: the interpreter's exit would wait an hour on a SIGTERM-deaf child
+        for pid in pids:
+            if not _dead(pid):
+                os.kill(pid, signal.SIGKILL)

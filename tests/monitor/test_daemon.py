@@ -145,26 +145,38 @@ def test_replay_in_worker_processes_gives_the_in_thread_results_in_the_same_orde
 
 
 def test_overload_drops_windows_counted_and_ingest_does_not_wait(tmp_path):
-    def slow(*a, **k):
-        time.sleep(0.2)
+    """The analysis is stuck (an event it waits for): the ingest still takes every block, the 2-window queue
+    fills, and every window beyond it is dropped and counted; released, the queued windows are analysed."""
+    import threading
+
+    release = threading.Event()
+    started = []
+
+    def stuck(*a, **k):
+        started.append(1)
+        release.wait(60)
         return rms_analyse(*a, **k)
 
     cfg = config(tmp_path, "daemon-slow", limits={"analysis_queue_windows": 2})
-    d = Daemon(cfg, analyse=slow).start()
-    assert d.wait_ready()
-    with make_transport("virtual", channel="daemon-slow") as tx:
-        t = time.monotonic()
-        for seq in range(40):
-            tx.send(SPALLED, block(seq, 5.0))
-        assert wait_for(lambda: d.status()["blocks_in"] == 40)
-        ingest_s = time.monotonic() - t
-    s = d.status()
-    d.stop()
-    # 19 windows at 0.2 s each would take 3.8 s to analyse; ingest finished long before (no waiting), and
-    # everything that did not fit the 2-window queue is counted.
-    assert ingest_s < 2.0
-    assert s["counters"]["windows_dropped"] >= 10
-    assert s["counters"]["windows_dropped"] + s["counters"]["windows_analysed"] + s["analysis_queue"] <= 19
+    d = Daemon(cfg, analyse=stuck).start()
+    try:
+        assert d.wait_ready()
+        with make_transport("virtual", channel="daemon-slow") as tx:
+            for seq in range(4):  # 0.2 s: the first window, which the one analysis thread takes
+                tx.send(SPALLED, block(seq, 5.0))
+            assert wait_for(lambda: len(started) == 1)
+            for seq in range(4, 40):  # 1.8 s more: windows 2 to 19 (0.2 s every 0.1 s)
+                tx.send(SPALLED, block(seq, 5.0))
+            # 19 windows: 1 held by the stuck analysis, 2 queued, 16 dropped: all while it is still stuck
+            assert wait_for(lambda: d.counters["windows_dropped"] == 16)
+            s = d.status()
+            assert s["blocks_in"] == 40 and s["analysis_queue"] == 2 and s["counters"]["windows_analysed"] == 0
+            release.set()
+            assert wait_for(lambda: d.counters["windows_analysed"] == 3)
+            assert d.counters["windows_dropped"] == 16 and len(started) == 3
+    finally:
+        release.set()
+        d.stop()
 
 
 def test_unreachable_transport_is_retried_with_back_off_then_recovers(tmp_path):

@@ -253,8 +253,9 @@ def test_key_matching_semantics():
 
 def test_an_ended_replay_returns_at_once(tmp_path):
     """A replay that has delivered its last message is `finished`, and `recv` returns None at once however
-    long the timeout (it used to poll until the timeout: up to 0.1 s of CPU at the end of every replay)."""
-    import time
+    long the timeout, None included (it used to poll until the timeout: up to 0.1 s of CPU at the end of
+    every replay, and for ever without one)."""
+    import threading
 
     from monitor.recording import Recorder
 
@@ -263,7 +264,9 @@ def test_an_ended_replay_returns_at_once(tmp_path):
     with make_transport("mcap", path=str(tmp_path / "rec")) as t:
         t.subscribe("plant/**")
         assert not t.finished and t.recv(5.0) is not None
-        start = time.monotonic()
-        assert t.recv(5.0) is None and t.finished
-        assert t.recv(5.0) is None
-        assert time.monotonic() - start < 0.5
+        got = []
+        waiting = threading.Thread(target=lambda: got.extend([t.recv(3600.0), t.recv(None), t.recv(3600.0)]),
+                                   daemon=True)
+        waiting.start()
+        waiting.join(60)  # an hour's timeout, and none: only a replay that knows it has ended returns by now
+        assert not waiting.is_alive() and got == [None, None, None] and t.finished

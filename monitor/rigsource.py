@@ -14,6 +14,7 @@ A rig configuration (TOML, ``bearing-monitor rig --config rig.toml``)::
     machine = "pump3"
     defects = "outer"        # none | outer | inner | ball | a comma-separated mix; or trial = 6
     rpm = 5000
+    seed = 7                 # optional: the accelerometer noise's seed (default 0)
 """
 from __future__ import annotations
 
@@ -44,6 +45,8 @@ class RigStream(BaseModel):
     rpm: float | None = Field(None, gt=0, le=60_000)
     fs_hz: float = Field(25_600.0, ge=1000, le=1e6)
     sensor: bool = Field(True, description="include the housing/accelerometer path (resonance, noise)")
+    seed: int | None = Field(None, ge=0, description="the accelerometer noise's seed (default: the rig "
+                             "parameters' own, 0, which the shipped response surfaces were fitted on)")
     axes: list[str] = Field(default_factory=lambda: list(AXES))
     can_ids: dict[str, int] = Field(default_factory=dict, description="axis -> CAN data id")
 
@@ -89,7 +92,13 @@ class RigStream(BaseModel):
             defects, rpm = t.defects, t.rpm
         else:
             defects, rpm = parse_defects(self.defects), self.rpm
-        return Rig(defects=defects, rpm=rpm, fs=self.fs_hz, sensor=self.sensor)
+        params = None
+        if self.seed is not None:
+            from simulator.params import RigParameters
+
+            p = RigParameters()
+            params = p.model_copy(update={"sensor": p.sensor.model_copy(update={"seed": self.seed})})
+        return Rig(params, defects=defects, rpm=rpm, fs=self.fs_hz, sensor=self.sensor)
 
     @property
     def effective_rpm(self) -> float:

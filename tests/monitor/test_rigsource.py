@@ -41,3 +41,23 @@ def test_published_blocks_are_contiguous_per_axis():
             assert b.t0_ns == ends[m.key]  # exactly contiguous in time
         ends[m.key] = b.t_end_ns
     assert sorted(ends) == ["plant/s1/rig/healthy/accel/x", "plant/s1/rig/spalled/accel/x", "plant/s1/rig/spalled/accel/y"]
+
+
+def test_a_stream_s_noise_seed():
+    """``seed`` seeds the accelerometer noise: absent, the rig parameters' own (0); given, the rig that
+    `simulator.rig.Rig` builds with that seed, and another noise (the only difference: the rig is otherwise
+    deterministic)."""
+    import numpy as np
+
+    from simulator.params import RigParameters
+    from simulator.rig import Rig
+
+    def first_block(**extra):
+        cfg = load_rig_config(data={"bearings": [{"id": "h", "defects": "none", "rpm": 3000, **extra}]})
+        return cfg.bearings[0].build().read(2560).accel_ms2
+
+    p = RigParameters()
+    seven = Rig(p.model_copy(update={"sensor": p.sensor.model_copy(update={"seed": 7})}), rpm=3000, sensor=True)
+    assert np.array_equal(first_block(), first_block(seed=0))
+    assert np.array_equal(first_block(seed=7), seven.read(2560).accel_ms2)
+    assert not np.array_equal(first_block(seed=7), first_block())

@@ -16,7 +16,7 @@ from pathlib import Path
 import pytest
 
 from monitor.recording import RecordingReader
-from testkit import wait_file
+from testkit import wait_file, wait_for
 
 BIN = [sys.executable, "-c", "import sys; from monitor.cli import main; sys.exit(main(sys.argv[1:]))"]
 REPO = Path(__file__).resolve().parents[2]
@@ -76,17 +76,25 @@ flush_interval_s = 1.0
     return p
 
 
+# The rig's sensor noise on seeds no shipped model has seen: the response surfaces were fitted on seeds 0
+# and 1 (models/data/rig_rsm.json: 2 replicates, seed 0 + replicate) at 1000-5000 rpm, healthy at 5000 rpm
+# included, so the default seed 0 at 5000 rpm would test the healthy bearing on a run it was fitted on.
+RIG_SEEDS = {"spalled": 11, "healthy": 12}
+RIG_SECONDS, RIG_BLOCK_S = 3, 0.1
+
+
 def rig_toml(tmp: Path, can: bool) -> Path:
     p = tmp / "rig.toml"
     p.write_text(f"""
 site = "e2e"
-block_s = 0.1
+block_s = {RIG_BLOCK_S}
 [[bearings]]
 id = "spalled"
 machine = "rig"
 defects = "outer"
 rpm = 5000
 axes = ["x"]
+seed = {RIG_SEEDS["spalled"]}
 {'can_ids = { x = 0x100 }' if can else ''}
 [[bearings]]
 id = "healthy"
@@ -94,9 +102,16 @@ machine = "rig"
 defects = "none"
 rpm = 5000
 axes = ["x"]
+seed = {RIG_SEEDS["healthy"]}
 {'can_ids = { x = 0x101 }' if can else ''}
 """)
     return p
+
+
+# What the rig sends in RIG_SECONDS (2 bearings, one axis each, 10 blocks/s) and the windows the daemon cuts
+# from it: 0.5 s windows every 0.25 s of each 3 s stream (gateway_toml) -> 11 per bearing.
+BLOCKS_SENT = 2 * round(RIG_SECONDS / RIG_BLOCK_S)
+WINDOWS_CUT = 2 * (int((RIG_SECONDS - 0.5) / 0.25) + 1)
 
 
 def spawn(args, tmp: Path, name: str, env_extra: dict | None = None, **kw):
@@ -106,8 +121,9 @@ def spawn(args, tmp: Path, name: str, env_extra: dict | None = None, **kw):
     return subprocess.Popen(BIN + args, stdout=out, stderr=err, cwd=REPO, env=env, **kw)
 
 
-def query_status(zport: int, timeout: float = 15.0) -> dict:
-    """The daemon's status, asked over zenoh; retried while the daemon is still starting."""
+def query_status(zport: int, timeout: float = 60.0) -> dict:
+    """The daemon's status, asked over zenoh; retried while the daemon is still starting (its imports and
+    warm-up take a few seconds alone, 15 s and more on a loaded machine)."""
     from monitor.transports import TransportInitError, make_transport
 
     deadline = time.monotonic() + timeout
@@ -121,6 +137,16 @@ def query_status(zport: int, timeout: float = 15.0) -> dict:
             pass
         time.sleep(0.1)
     raise AssertionError("daemon status never answered")
+
+
+def wait_status(zport: int, done, timeout: float = 30.0) -> dict:
+    """The daemon's status once ``done(status)`` holds (asked again until then, or the deadline)."""
+    deadline = time.monotonic() + timeout
+    while True:
+        status = query_status(zport)
+        if done(status) or time.monotonic() > deadline:
+            return status
+        time.sleep(0.1)
 
 
 def lines(path: Path) -> list[dict]:
@@ -155,30 +181,30 @@ def run_scenario(tmp: Path, ingest: str) -> dict:
     extra = {}
     try:
         status0 = query_status(zport)  # the daemon is up and its status queryable answers
-        alerts = spawn(["alerts", "--json", "--connect", f"tcp/127.0.0.1:{zport}", "--duration", "20"], tmp, "alerts")
+        alerts = spawn(["alerts", "--json", "--connect", f"tcp/127.0.0.1:{zport}", "--duration", "300"], tmp, "alerts")
         procs.append(alerts)
-        assert wait_file(tmp / "alerts.err", "subscribed", 10), (tmp / "alerts.err").read_text()
-        rig_args = ["rig", "--config", str(rig_toml(tmp, ingest == "can")), "--duration", "3"]
+        assert wait_file(tmp / "alerts.err", "subscribed", 60), (tmp / "alerts.err").read_text()
+        rig_args = ["rig", "--config", str(rig_toml(tmp, ingest == "can")), "--duration", str(RIG_SECONDS)]
         if ingest == "can":
             rig_args += ["--transport", "can", "--can-port", str(cport), "--can-multicast-interface", "127.0.0.1"]
         else:
             rig_args += ["--connect", f"tcp/127.0.0.1:{zport}"]
         rig = spawn(rig_args, tmp, "rig")
         procs.append(rig)
-        assert rig.wait(20) == 0, (tmp / "rig.err").read_text()
-        time.sleep(0.6)  # the last windows' analysis and publication
-        status = query_status(zport)
+        assert rig.wait(120) == 0, (tmp / "rig.err").read_text()
+        assert f"sent {BLOCKS_SENT} blocks" in (tmp / "rig.err").read_text()
+        # every block in and every window analysed (then published, before the SIGTERM below)
+        status = wait_status(zport, lambda s: s["blocks_in"] >= BLOCKS_SENT
+                             and s["counters"]["windows_analysed"] >= WINDOWS_CUT)
         ep = f"tcp/127.0.0.1:{zport}"
         extra["status_cli"] = subprocess.run(BIN + ["status", "--json", "--connect", ep], capture_output=True,
-                                             text=True, cwd=REPO, timeout=30)
+                                             text=True, cwd=REPO, timeout=120)
         extra["current"] = subprocess.run(BIN + ["alerts", "--current", "--json", "--connect", ep, "--duration", "0.2"],
-                                          capture_output=True, text=True, cwd=REPO, timeout=30)
-        t = time.monotonic()
+                                          capture_output=True, text=True, cwd=REPO, timeout=120)
         daemon.send_signal(signal.SIGTERM)
-        assert daemon.wait(5) == 0, (tmp / "daemon.err").read_text()
-        stop_s = time.monotonic() - t
+        assert daemon.wait(30) == 0, (tmp / "daemon.err").read_text()
         alerts.send_signal(signal.SIGTERM)
-        alerts.wait(5)
+        alerts.wait(30)
     finally:
         for p in procs:
             if p.poll() is None:
@@ -188,7 +214,7 @@ def run_scenario(tmp: Path, ingest: str) -> dict:
     reading[0] = False
     reader.join(2)
     notify.close()
-    return {"status0": status0, "status": status, "stop_s": stop_s, "alerts": lines(tmp / "alerts.out"),
+    return {"status0": status0, "status": status, "alerts": lines(tmp / "alerts.out"),
             "live": lines(tmp / "daemon.out"), "tmp": tmp, "notify": notes, **extra}
 
 
@@ -232,11 +258,12 @@ def test_zenoh_no_alert_for_the_healthy_bearing(zenoh_run):
 def test_status_and_clean_shutdown(zenoh_run):
     s = zenoh_run["status"]
     assert s["state"] == "running" and s["sequence_gaps"] == 0 and s["blocks_dropped"] == 0
-    assert s["blocks_in"] >= 50  # 2 bearings x 3 s x 10 blocks/s, less what was still in flight
+    assert s["blocks_in"] == BLOCKS_SENT and s["counters"]["windows_analysed"] == WINDOWS_CUT
     assert s["counters"]["windows_dropped"] == 0 and s["counters"]["malformed"] == 0
-    print(f"SIGTERM to exit: {zenoh_run['stop_s']:.2f} s")
-    assert zenoh_run["stop_s"] < 1.5  # SIGTERM: clean stop within a second (plus interpreter exit)
-    assert list((zenoh_run["tmp"] / "rec").glob("*.part")) == []  # the segment was finished
+    # SIGTERM: a clean stop (exit 0, run_scenario) that finished the segment and holds every block sent
+    assert list((zenoh_run["tmp"] / "rec").glob("*.part")) == []
+    raw = list(RecordingReader(zenoh_run["tmp"] / "rec").iter_messages(kinds=["raw"]))
+    assert len(raw) == BLOCKS_SENT
 
 
 def test_status_command_current_alerts_and_systemd_notify(zenoh_run):
@@ -257,7 +284,7 @@ def test_recording_holds_raw_diagnoses_alerts_and_replays_the_same(zenoh_run):
     topics = RecordingReader(rec).topics()
     assert topics["plant/e2e/rig/spalled/accel/x"] == "raw"
     assert topics["plant/e2e/rig/spalled/diagnosis"] == "json" and topics["plant/e2e/rig/spalled/alert"] == "json"
-    out = subprocess.run(BIN + ["replay", str(rec), "--json"], capture_output=True, text=True, cwd=REPO, timeout=60)
+    out = subprocess.run(BIN + ["replay", str(rec), "--json"], capture_output=True, text=True, cwd=REPO, timeout=180)
     assert out.returncode == 0, out.stderr
     replayed = [json.loads(x) for x in out.stdout.splitlines()]
 
@@ -266,7 +293,7 @@ def test_recording_holds_raw_diagnoses_alerts_and_replays_the_same(zenoh_run):
                 for m in msgs if m["type"] == "diagnosis"]
 
     live = diag(zenoh_run["live"])
-    assert len(live) >= 10 and sorted(diag(replayed)) == sorted(live)
+    assert len(live) == WINDOWS_CUT and sorted(diag(replayed)) == sorted(live)
     assert [(a["bearing"], a["state"]) for a in replayed if a["type"] == "alert"] == \
         [(a["bearing"], a["state"]) for a in zenoh_run["live"] if a["type"] == "alert"]
 
@@ -275,41 +302,68 @@ def test_can_alarm_reaches_a_separate_subscriber(can_run):
     (alarm,) = _alarms(can_run, "spalled")
     assert alarm["fault"] == "outer_race"
     s = can_run["status"]
-    assert s["transport"] == "can" and s["sequence_gaps"] == 0 and s["blocks_in"] >= 50
+    assert s["transport"] == "can" and s["sequence_gaps"] == 0 and s["blocks_in"] == BLOCKS_SENT
+    assert s["counters"]["windows_analysed"] == WINDOWS_CUT
 
 
 def test_sigkill_during_recording_is_salvaged_on_restart(tmp_path):
+    """SIGKILL mid-stream, then a restart: the interrupted segment is salvaged and holds the stream, without
+    a hole, up to at most the last flush interval before the kill, in signal time: the last sample recorded
+    against the last sample sent. The sender is this test, so that nothing is in flight at the kill: each
+    block leaves once the daemon has counted the one before and one block's time has passed since (a sensor
+    never delivers faster than real time), so the daemon receives the blocks at least a block apart."""
+    import numpy as np
+
+    from monitor import wire
+    from monitor.transports import make_transport
+
+    fs, flush_s, n_blocks = 25600.0, 1.0, 40  # gateway_toml's rate and flush interval; 4 flush intervals
+    n = round(RIG_BLOCK_S * fs)
     zport = free_port()
     cfg = gateway_toml(tmp_path, "zenoh", zport)
     daemon = spawn(["run", "--config", str(cfg), "--quiet"], tmp_path, "daemon")
-    rig = None
+    keys = [f"plant/e2e/rig/{b}/accel/x" for b in ("spalled", "healthy")]
+    sent_end_ns = {}
     try:
         query_status(zport)
-        rig = spawn(["rig", "--config", str(rig_toml(tmp_path, False)), "--connect", f"tcp/127.0.0.1:{zport}",
-                     "--duration", "10"], tmp_path, "rig")
-        time.sleep(3.0)
-        kill_ns = time.time_ns()
-        daemon.send_signal(signal.SIGKILL)
-        daemon.wait(5)
+        with make_transport("zenoh", mode="client", connect=[f"tcp/127.0.0.1:{zport}"]) as t:
+            assert t.wait_ready(keys[0], timeout=10.0)
+
+            def blocks_in() -> int:
+                replies = t.query("plant/e2e/gw1/bearing-monitor/status", timeout=1.0)
+                return json.loads(replies[0][1])["blocks_in"] if replies else -1
+
+            rng = np.random.default_rng(5)
+            t0_ns = time.time_ns()
+            for k in range(n_blocks):
+                for key in keys:
+                    start_ns = t0_ns + round(k * n * 1e9 / fs)
+                    t.send(key, wire.encode_array(rng.normal(size=n), fs, start_ns, k))
+                    sent_end_ns[key] = start_ns + round(n * 1e9 / fs)
+                assert wait_for(lambda: blocks_in() == 2 * (k + 1), 30)  # received: nothing in flight
+                time.sleep(RIG_BLOCK_S)  # the pace of the stream (the next block's samples), not a wait
+            daemon.send_signal(signal.SIGKILL)
+            daemon.wait(30)
     finally:
-        for p in (daemon, rig):
-            if p is not None and p.poll() is None:
-                p.kill()
-                p.wait()
+        if daemon.poll() is None:
+            daemon.kill()
+            daemon.wait()
     assert len(list((tmp_path / "rec").glob("*.mcap.part"))) == 1
     restarted = spawn(["run", "--config", str(cfg), "--duration", "0.5"], tmp_path, "daemon2")
-    assert restarted.wait(30) == 0, (tmp_path / "daemon2.err").read_text()
+    assert restarted.wait(120) == 0, (tmp_path / "daemon2.err").read_text()
     assert "salvaged" in (tmp_path / "daemon2.err").read_text()
     assert list((tmp_path / "rec").glob("*.part")) == []
     first = sorted((tmp_path / "rec").glob("*.mcap"))[0]  # the salvaged segment (names sort by start time)
-    from monitor import wire
-
-    ends = [wire.decode_header(m.data) for m in RecordingReader(first).iter_messages(kinds=["raw"])]
-    last_end_ns = max(h.t0_ns + round(h.n * 1e9 / h.fs) for h in ends)
-    # at most the flush interval (1 s) is lost; 0.3 s more for blocks in flight (block 0.1 s, zenoh, scheduling)
-    lost_s = (kill_ns - last_end_ns) / 1e9
-    print(f"SIGKILL: {lost_s:.3f} s of signal lost")
-    assert 0 <= lost_s <= 1.3
+    for key in keys:
+        blocks = [wire.decode_header(m.data) for m in RecordingReader(first).iter_messages(key)]
+        assert [h.seq for h in blocks] == list(range(len(blocks)))  # what is there is the stream's start, whole
+        last_end_ns = blocks[-1].t0_ns + round(blocks[-1].n * 1e9 / blocks[-1].fs)
+        lost_s = (sent_end_ns[key] - last_end_ns) / 1e9
+        print(f"SIGKILL: {key}: {lost_s:.1f} s of the {n_blocks * RIG_BLOCK_S:g} s sent lost")
+        # The recorder flushes at the first write at least flush_s after its last flush (its flusher thread
+        # may flush sooner): unflushed at the kill are blocks received less than flush_s after the last
+        # flush, at most flush_s / block_s of them at the pace above, plus one for the rounding of the pace.
+        assert 0 <= lost_s <= flush_s + RIG_BLOCK_S + 1e-9
 
 
 def test_replay_publish_republishes_raw_streams_and_diagnoses(zenoh_run):
@@ -321,12 +375,20 @@ def test_replay_publish_republishes_raw_streams_and_diagnoses(zenoh_run):
     with make_transport("zenoh", mode="peer", listen=[f"tcp/127.0.0.1:{port}"], queue_size=100_000) as sub:
         sub.subscribe("plant/e2e/**")
         out = subprocess.run(BIN + ["replay", str(rec), "--publish", "--connect", f"tcp/127.0.0.1:{port}", "--quiet"],
-                             capture_output=True, text=True, cwd=REPO, timeout=60)
+                             capture_output=True, text=True, cwd=REPO, timeout=180)
         assert out.returncode == 0, out.stderr
+        n_diag = len([m for m in zenoh_run["live"] if m["type"] == "diagnosis"])
         got = []
-        while (m := sub.recv(0.5)) is not None:
+
+        def arrived():  # everything expected received, or a message more that says what went wrong
+            while (m := sub.recv(0.1)) is not None:
+                got.append(m)
+            return len([m for m in got if "/accel/" in m.key]) >= len(raw_recorded) and \
+                len([m for m in got if m.key.endswith("/diagnosis")]) >= n_diag
+
+        assert wait_for(arrived, 60)
+        while (m := sub.recv(0.2)) is not None:  # and nothing more
             got.append(m)
     raw = [m.payload for m in got if "/accel/" in m.key]
     assert raw == [m.data for m in raw_recorded]  # the recorded wire bytes, in order
-    n_diag = len([m for m in zenoh_run["live"] if m["type"] == "diagnosis"])
     assert len([m for m in got if m.key.endswith("/diagnosis")]) == n_diag

@@ -5,6 +5,7 @@ a one-line message, never a traceback or a hang."""
 from __future__ import annotations
 
 import errno
+import json
 import os
 import shutil
 import subprocess
@@ -184,16 +185,54 @@ def replay(path: Path):
     return subprocess.run(BIN + ["replay", str(path), "--json"], capture_output=True, text=True, cwd=REPO, timeout=60)
 
 
+def _raw_blocks_in_chunks_ending_by(data: bytes, offset: int) -> int:
+    """Raw blocks of ``KEY`` in the chunks of the finished recording ``data`` that end at or before
+    ``offset``: what a file cut there still holds whole. Read with the mcap library's own readers (its
+    chunk index, then each chunk's records), not with ours."""
+    import io
+
+    from mcap.exceptions import EndOfFile
+    from mcap.reader import make_reader
+    from mcap.records import Message
+    from mcap.stream_reader import StreamReader
+
+    summary = make_reader(io.BytesIO(data)).get_summary()
+    (raw_id,) = [c.id for c in summary.channels.values() if c.topic == KEY]
+    n = 0
+    for chunk in summary.chunk_indexes:
+        if chunk.chunk_start_offset + chunk.chunk_length <= offset:
+            records = StreamReader(io.BytesIO(data[chunk.chunk_start_offset:][:chunk.chunk_length]), skip_magic=True)
+            try:
+                for r in records.records:
+                    n += isinstance(r, Message) and r.channel_id == raw_id
+            except EndOfFile:  # the chunk's records read, and no footer after them
+                pass
+    return n
+
+
 @pytest.mark.parametrize("cut", [0.2, 0.5, 0.9, 0.999])
 def test_truncated_recording_replays_what_is_left_or_is_refused_in_one_line(recorded, tmp_path, cut):
+    """A file cut anywhere replays every block of the chunks written whole before the cut (and the windows
+    they make), or that and one error line; never a traceback."""
+    from reliability_helpers import BLOCK, FS, T0
+
     p = tmp_path / "cut.mcap"
-    p.write_bytes(recorded[: int(len(recorded) * cut)])
+    end = int(len(recorded) * cut)
+    p.write_bytes(recorded[:end])
     out = replay(p)
     assert "Traceback" not in out.stderr
     assert out.returncode in (0, 2), out.stderr
-    assert "replayed" in out.stderr or out.returncode == 2
     if out.returncode == 2:  # what came before the cut was replayed; one error line says where it stopped
         assert out.stderr.strip().splitlines()[-1].startswith("bearing-monitor replay: error: ")
+    blocks = _raw_blocks_in_chunks_ending_by(recorded, end)
+    assert f"replayed {blocks} blocks," in out.stderr
+    # the recording's 0.5 s windows every 0.25 s (reliability_helpers.gateway) over those contiguous blocks
+    length, hop = round(0.5 * FS), round(0.25 * FS)
+    n_windows = (blocks * BLOCK - length) // hop + 1 if blocks * BLOCK >= length else 0
+    starts = [json.loads(x)["window_start_ns"] for x in out.stdout.splitlines()]
+    assert starts == [T0 + round(i * hop * 1e9 / FS) for i in range(n_windows)]
+    if cut in (0.5, 0.9):  # cuts after some whole chunks and before others: a reader that drops all fails
+        assert 0 < blocks < 60
 
 
 def test_corrupted_recording_is_refused_in_one_line_or_salvaged(recorded, tmp_path):

@@ -43,15 +43,19 @@ def _window(rng, impact: float) -> np.ndarray:
 
 
 @pytest.fixture(scope="module")
-def recording(tmp_path_factory):
+def recorded(tmp_path_factory):
+    """The recording, and the RMS of each window of bearing de as recorded (float32 samples)."""
     rng = np.random.default_rng(7)
     g = lookup_bearing("6205")
     directory = tmp_path_factory.mktemp("rec")
+    de_rms = []
     with Recorder(directory, metadata={"site": "s1"}) as rec:
         for k in range(12):
             t0 = T0_NS + int(k * 60 * 1e9)  # a window a minute
             for bearing, impact in (("de", 1.5 * 1.08**k), ("fe", 0.0)):
                 x = _window(rng, impact)
+                if bearing == "de":
+                    de_rms.append(float(np.sqrt(np.mean(x.astype(np.float32).astype(float) ** 2))))
                 raw = keys.raw_key("s1", "pump", bearing, "x")
                 rec.write_raw(raw, wire.encode(Block(x, FS, t0, "pump.de.accel_x", seq=k), dtype="float32"))
                 d = diagnose_signal(x, FS, g, SHAFT_HZ, provenance={"key": raw})
@@ -68,7 +72,12 @@ def recording(tmp_path_factory):
                     "time": iso_time(t1), "time_ns": t1, "windows": 3}, log_time_ns=t1)
     files = sorted(directory.glob("*.mcap"))
     assert len(files) == 1
-    return files[0]
+    return files[0], de_rms
+
+
+@pytest.fixture(scope="module")
+def recording(recorded):
+    return recorded[0]
 
 
 def _json(capsys, argv):
@@ -76,7 +85,8 @@ def _json(capsys, argv):
     return json.loads(capsys.readouterr().out)
 
 
-def test_trend_of_a_growing_defect(recording, capsys):
+def test_trend_of_a_growing_defect(recorded, capsys):
+    recording, de_rms = recorded
     out = _json(capsys, ["trend", str(recording), "--json"])
     de = out["bearings"]["pump/de/x"]
     assert de["windows"] == 12 and de["last_fault"] == "outer_race"
@@ -84,7 +94,14 @@ def test_trend_of_a_growing_defect(recording, capsys):
     # Overall RMS from the raw blocks: unit noise plus impacts growing 8 %/window; it rises monotonically
     # enough (t > 3 over 12 points) to be flagged.
     assert q["overall_rms"]["last"] > q["overall_rms"]["first"] > 1.0
-    assert q["overall_rms"]["significant"] and q["overall_rms"]["slope_per_day"] > 0
+    assert q["overall_rms"]["significant"]
+    # Its growth is the least-squares line through each window's RMS against the window's end (a minute
+    # apart), per day: scipy's linregress gives the same line (to rounding: 1e-9).
+    from scipy.stats import linregress
+
+    fit = linregress([(k * 60 + WINDOW_S) / 86_400 for k in range(12)], de_rms)
+    assert q["overall_rms"]["slope_per_day"] == pytest.approx(fit.slope, rel=1e-9)
+    assert q["overall_rms"]["t_stat"] == pytest.approx(fit.slope / fit.stderr, rel=1e-9)
     # The BPFO family's evidence and line amplitude grow; the inner-race family's does not.
     assert "bpfo_evidence_db" in de["rising"] and "bpfo_amplitude" in de["rising"]
     assert q["bpfo_amplitude"]["last"] > 2.0 * q["bpfo_amplitude"]["first"]  # 1.08^11 ≈ 2.3 in impact

@@ -222,11 +222,16 @@ def test_trend_queryable_answers_over_zenoh_on_loopback(tmp_path, capsys):
         assert d.wait_ready()
         rng = np.random.default_rng(3)
         key = "plant/site1/pump3/de/accel/x"
+        sent = []  # each window's samples as the wire carries them (int16 with a scale)
         for w in range(12):  # a growing vibration: RMS ×1.1 per window, noise gives the fit its residual
+            window = []
             for i in range(4):
                 seq = 4 * w + i
                 x = 1.1 ** w * rng.standard_normal(BLOCK)
-                d.handle(key, wire.encode_array(x, FS, T0 + round(seq * BLOCK * 1e9 / FS), seq))
+                payload = wire.encode_array(x, FS, T0 + round(seq * BLOCK * 1e9 / FS), seq)
+                window.append(wire.decode(payload).samples)
+                d.handle(key, payload)
+            sent.append(np.concatenate(window))
         assert wait_for(lambda: d.counters["windows_analysed"] == 12)
         with make_transport("zenoh", mode="client", connect=[ep]) as t:
             replies = t.query("plant/*/*/*/trend", timeout=2.0)
@@ -239,7 +244,16 @@ def test_trend_queryable_answers_over_zenoh_on_loopback(tmp_path, capsys):
         # each window's RMS is 1.1^w within the noise of 2000 samples (relative s.d. 1.6 %, 5 σ)
         np.testing.assert_allclose(rms, 1.1 ** np.arange(12), rtol=0.08)
         g = q["overall_rms"]["growth"]
-        assert g["points"] == 12 and g["slope_per_day"] > 0 and g["significant"]
+        # The growth is the least-squares line through the windows' RMS against their end times, in days:
+        # the same line from scipy's linregress over the RMS of the samples sent (rounding apart: 1e-9).
+        from scipy.stats import linregress
+
+        ends_ns = [T0 + round((w + 1) * 0.2e9) for w in range(12)]  # windows of 0.2 s, no overlap
+        assert q["overall_rms"]["t_ns"] == ends_ns
+        fit = linregress((np.asarray(ends_ns) - T0) / 86_400e9, [np.sqrt(np.mean(x * x)) for x in sent])
+        assert g["points"] == 12 and g["significant"]
+        assert g["slope_per_day"] == pytest.approx(fit.slope, rel=1e-9)
+        assert g["t_stat"] == pytest.approx(fit.slope / fit.stderr, rel=1e-9)
         # the CLI prints the same, as JSON
         assert main(["trend", "--live", "--connect", ep, "--mode", "client", "--json"]) == 0
         out = json.loads(capsys.readouterr().out)

@@ -46,20 +46,32 @@ def test_learned_limits_are_robust_to_outliers():
 
 
 def test_trend_growth_detects_a_slow_defect_before_it_alarms():
+    from scipy.stats import linregress
+
     rng = np.random.default_rng(1)
     store = TrendStore(max_points=1000)
     limit = Limit(2.0, 3.0)
     t0 = 1_700_000_000 * 10**9
-    for day in range(30):
+    days = np.arange(30)
+    for day in days:
         # Line amplitude grows 1 %/day from 1.0 with 3 % noise: still below the warning limit on day 30.
         value = 1.0 * (1.01**day) * (1 + 0.03 * rng.standard_normal())
-        store.add("pump1.de", t0 + day * NS_PER_DAY, {"bpfo_amp": value, "steady": 1 + 0.03 * rng.standard_normal()})
+        store.add("pump1.de", t0 + int(day) * NS_PER_DAY, {"bpfo_amp": value, "steady": 1 + 0.03 * rng.standard_normal()})
     t, v = store.series("pump1.de", "bpfo_amp")
     assert limit.level(float(v[-1])) == "ok"
     g = store.growth("pump1.de", "bpfo_amp")
-    # 1 %/day growth: the fitted slope over the mean level is ~1 %/day; 3 % noise over 30 points
-    # leaves a standard error of ~0.1 %/day, so ±0.5 %/day is a 5-sigma band.
-    assert g.significant and g.relative_per_day == pytest.approx(0.01, abs=0.005)
+    # The least-squares line over the mean level, and its t-statistic: scipy's linregress of the same
+    # points gives them (to rounding: 1e-9).
+    fit = linregress(days, v)
+    assert g.significant and g.points == 30
+    assert g.relative_per_day == pytest.approx(fit.slope / v.mean(), rel=1e-9)
+    assert g.t_stat == pytest.approx(fit.slope / fit.stderr, rel=1e-9)
+    # And it estimates the growth: the same fit of the noise-free 1.01^day is 0.99 %/day (a line through an
+    # exponential); the 3 % noise leaves the estimate a standard error of ~0.06 %/day (fit.stderr over the
+    # mean): within 3 of them.
+    clean = 1.01 ** days
+    true_rate = np.polyfit(days, clean, 1)[0] / clean.mean()
+    assert abs(g.relative_per_day - true_rate) < 3 * fit.stderr / v.mean()
     assert not store.growth("pump1.de", "steady").significant
 
 

@@ -121,8 +121,7 @@ def test_trusted_list_is_explicit_and_minimal(tmp_path, fitted):
 
 def test_shipped_artifact_loads_and_is_small():
     card_file = SHIPPED_DIR / f"{DEFAULT_NAME}.card.json"
-    if not card_file.exists():
-        pytest.skip("no shipped artifact yet")
+    assert card_file.is_file(), "the daemon's default classifier is not shipped"  # it is: never skipped
     card = read_card(card_file)
     model, _ = load_classifier()
     assert (SHIPPED_DIR / card["model_file"]).stat().st_size < 2_000_000

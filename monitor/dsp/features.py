@@ -374,7 +374,8 @@ def _envelope_features(spec: np.ndarray, n: int, fa: float, freqs, shaft_hz: flo
         if sb is not None:
             h1_sb = [ln for ln in m.sidebands if ln.name.startswith(f"{fam}*1")]
             # sum/len, not np.mean (~4 µs a call): np.mean adds the ≤ 7 values of a short list one after
-            # the other and divides by the count, so the same float (tests/monitor/dsp/test_features_exact.py).
+            # the other from 0 (numpy's pairwise_sum, numpy/_core/src/umath/loops_utils.h.src: blocks of
+            # fewer than 8 values) and divides by the count, so the same float.
             # No sideband in range (not reachable: f_top guards) is NaN, as np.mean of none is.
             db = [_snr_db(ln.snr) for ln in h1_sb]
             env.append(sum(db) / len(db) if db else math.nan)

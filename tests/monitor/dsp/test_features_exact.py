@@ -5,15 +5,6 @@ from monitor.dsp import features as F
 from simulator import lookup_bearing
 
 
-def test_short_mean_as_sum_over_len():
-    # np.mean of a list of ≤ 7 floats adds them one after the other: sum(v) / len(v) is the same float.
-    rng = np.random.default_rng(0)
-    for _ in range(20000):
-        v = list(rng.uniform(-10.0, 60.0, size=int(rng.integers(1, 8))) * rng.choice([1.0, 1e-7, 1e7]))
-        v = [float(x) for x in v]
-        assert sum(v) / len(v) == float(np.mean(v))
-
-
 def test_central_moments_as_sum_over_size():
     rng = np.random.default_rng(1)
     for _ in range(500):

@@ -1,8 +1,10 @@
-"""floor_curve's interpolation and refine_frequency's sum are those of np.interp and np.nansum, bit for bit."""
+"""floor_curve's interpolation is np.interp's, bit for bit; refine_frequency's comb score skips harmonics
+without a floor, as np.nansum would."""
 import numpy as np
 import pytest
 
 from monitor.dsp import peaks as P
+from monitor.dsp.peaks import refine_frequency
 
 
 def _same(a, b):
@@ -37,16 +39,32 @@ def test_floor_curve_interpolates_as_np_interp(kind):
         assert _same(P.floor_curve(a, b), want), (n, b)
 
 
-def test_refine_frequency_score_is_np_nansum():
-    """refine_frequency sums its comb's log-ratios with NaN terms (bins without a floor) as 0: the sum
-    np.nansum takes, bit for bit, whatever the NaNs, infinities and row lengths."""
-    rng = np.random.default_rng(7)
-    for _ in range(500):
-        t = np.log(rng.rayleigh(size=(int(rng.integers(1, 60)), int(rng.integers(1, 9)))))
-        t[rng.random(t.shape) < 0.2] = np.nan
-        t[rng.random(t.shape) < 0.02] = -np.inf
-        with np.errstate(invalid="ignore"):
-            assert np.array_equal(np.where(np.isnan(t), 0.0, t).sum(axis=1), np.nansum(t, axis=1), equal_nan=True)
+def test_refine_frequency_counts_a_harmonic_without_a_floor_as_nothing():
+    """refine_frequency scores a comb by the sum over its harmonics of log(amplitude / floor); a harmonic
+    without a floor (NaN, zero or negative there) adds 0, as np.nansum would, and still counts in the mean
+    SNR's denominator. On an exact comb (lines A_h on a unit background and a unit floor) the comb that
+    hits every line is the best, so the mean SNR is the product of the A_h that have a floor, to the power
+    1/hmax, and the speed found lies within the comb's tolerance of the true one."""
+    step, f0, true_hz = 0.1, 29.5, 29.5 * 1.012
+    f = np.arange(0.0, 400.0, step)
+    amplitude = np.ones(f.size)
+    heights = {1: 30.0, 2: 20.0, 3: 15.0, 4: 12.0, 5: 10.0, 6: 8.0, 7: 7.0, 8: 6.0}  # hmax 8 below 0.9·400 Hz
+    for h, a in heights.items():
+        amplitude[round(h * true_hz / step)] = a
+    floor = np.ones(f.size)
+    floor[round(3 * f0 / step)] = np.nan  # the floor is read at the nominal harmonics h·f0
+    floor[round(5 * f0 / step)] = 0.0
+    floor[round(7 * f0 / step)] = -1.0
+    with_floor = [a for h, a in heights.items() if h not in (3, 5, 7)]
+    want_snr = float(np.prod(with_floor)) ** (1 / 8)
+    refined, snr = refine_frequency(f, amplitude, f0, tolerance=0.02, harmonics=8, floor=floor)
+    assert snr == pytest.approx(want_snr, rel=1e-12)  # exp of a sum of logs: rounding only
+    # every line within the ±1 bin the comb reads around its (rounded) position, at the 8th harmonic the
+    # tightest: 8·refined within 1 + ½ + ½ (the line's own rounding to a bin) steps of 8·true
+    assert abs(refined - true_hz) <= 2 * step / 8
+    # the same comb under a higher bar: the given speed stands, with the mean SNR it reached
+    assert refine_frequency(f, amplitude, f0, tolerance=0.02, harmonics=8, floor=floor, min_snr=want_snr * 1.01) \
+        == (f0, pytest.approx(want_snr, rel=1e-12))
 
 
 def test_odd_blocks_take_the_median_itself_at_their_centres():

@@ -22,7 +22,7 @@ from pathlib import Path
 import pytest
 
 from monitor.config import ConfigError, load_config
-from testkit import make_pki
+from testkit import make_pki, wait_for
 
 CONFIGS = Path(__file__).resolve().parents[2] / "deploy" / "configs"
 ROUTED = ["gateway-routed.toml", "gateway-routed-south.toml", "gateway-routed-east.toml"]
@@ -159,10 +159,10 @@ def test_tls_gateway_config_talks_to_the_router_of_router_tls_sh(pki, tmp_path):
         with make_transport("zenoh", mode="client", connect=[f"tls/localhost:{port}"], tls=reader_tls) as reader, \
                 make_transport("zenoh", cfg.transport_options()) as gw:
             reader.subscribe("plant/**/alert")
-            time.sleep(0.3)  # the subscriber's declaration reaches the router
+            assert gw.wait_ready("plant/north/pump1/de/alert", timeout=30.0)  # the subscription reached it
             gw.send("plant/north/pump1/de/alert", b"own site")
             gw.send("plant/south/pump1/de/alert", b"another site: denied by the router")
-            deadline = time.monotonic() + 5
+            deadline = time.monotonic() + 30
             while time.monotonic() < deadline and not got:
                 m = reader.recv(0.1)
                 if m is not None:
@@ -171,23 +171,23 @@ def test_tls_gateway_config_talks_to_the_router_of_router_tls_sh(pki, tmp_path):
                 got.append((m.key, m.payload))
             # A reader's wildcard status query reaches the gateway's queryable through the router.
             gw.declare_queryable("plant/north/gw1/bearing-monitor/status", lambda: b'{"state": "running"}')
-            time.sleep(0.3)
-            assert reader.query("plant/**/bearing-monitor/status", timeout=3.0) == [
-                ("plant/north/gw1/bearing-monitor/status", b'{"state": "running"}')]
+            # asked again until the queryable's declaration has reached the router (a deadline, not a sleep)
+            assert wait_for(lambda: reader.query("plant/**/bearing-monitor/status", timeout=3.0) == [
+                ("plant/north/gw1/bearing-monitor/status", b'{"state": "running"}')], 30)
         # The command-line subscriber behind the same router, with the reader's certificate.
         alerts = subprocess.Popen(
             [sys.executable, "-c", "import sys; from monitor.cli import main; sys.exit(main(sys.argv[1:]))",
-             "alerts", "--json", "--count", "1", "--duration", "20", "--mode", "client",
+             "alerts", "--json", "--count", "1", "--duration", "120", "--mode", "client",
              "--connect", f"tls/localhost:{port}", "--tls-ca", str(pki / "ca.pem"),
              "--tls-cert", str(pki / "control-room.pem"), "--tls-key", str(pki / "control-room.key")],
             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=CONFIGS.parents[1])
         with make_transport("zenoh", cfg.transport_options()) as gw:
-            deadline = time.monotonic() + 20
+            deadline = time.monotonic() + 120  # the subscriber process's start (imports, TLS session)
             while alerts.poll() is None and time.monotonic() < deadline:
                 gw.send("plant/north/pump1/de/alert", json.dumps(
                     {"bearing": "de", "machine": "pump1", "site": "north", "state": "alarm", "fault": "outer_race"}).encode())
                 time.sleep(0.2)  # until the subscriber has declared itself and got one
-        out, err = alerts.communicate(timeout=20)
+        out, err = alerts.communicate(timeout=60)
         assert alerts.returncode == 0 and out, err
         assert json.loads(out.splitlines()[0])["fault"] == "outer_race"
         # Without a client certificate the same router refuses the session at open.

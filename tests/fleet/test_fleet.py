@@ -88,12 +88,12 @@ def fleet(tmp_path_factory):
     t_start = time.monotonic()
     procs = {"router": spawn(["router", "--listen", router], tmp, "router")}
     try:
-        assert wait_file(tmp / "router.err", "listening", 20), (tmp / "router.err").read_text()
+        assert wait_file(tmp / "router.err", "listening", 60), (tmp / "router.err").read_text()
         for site, gw in SITES:
             procs[site] = spawn(["run", "--config", str(gateway_toml(tmp, site, gw, router)), "--quiet"], tmp, site)
-        procs["alerts"] = spawn(["alerts", "--json", *zc, "--duration", "60"], tmp, "alerts")
-        assert wait_file(tmp / "alerts.err", "subscribed", 20), (tmp / "alerts.err").read_text()
-        before = statuses_via_router(router)  # every gateway is up and answers through the router
+        procs["alerts"] = spawn(["alerts", "--json", *zc, "--duration", "600"], tmp, "alerts")  # ends by SIGTERM
+        assert wait_file(tmp / "alerts.err", "subscribed", 60), (tmp / "alerts.err").read_text()
+        before = statuses_via_router(router, 120)  # every gateway is up and answers through the router
         t_ready = time.monotonic()
         rigs = [spawn(["rig", "--site", site, "--machine", "pump1", "--bearing-id", "de", "--defect", "outer",
                        "--rpm", "5000", "--axes", "x", "--duration", "2.5", *zc], tmp, f"rig-{site}")
@@ -101,7 +101,7 @@ def fleet(tmp_path_factory):
         for (site, _), rig in zip(SITES, rigs):
             assert rig.wait(60) == 0, (tmp / f"rig-{site}.err").read_text()
         # The last windows' analysis and the alerts' way through the router.
-        assert wait_for_alarms(tmp / "alerts.out", {s for s, _ in SITES}, 10)
+        assert wait_for_alarms(tmp / "alerts.out", {s for s, _ in SITES}, 60)
         status = {}
         for site, gw in SITES:  # the status of each gateway, asked by its own key
             out = subprocess.run(BIN + ["status", "--json", *zc, "--key-expr", f"plant/{site}/{gw}/bearing-monitor/status"],
@@ -113,9 +113,9 @@ def fleet(tmp_path_factory):
         clients = [s for s, _ in SITES] + ["alerts"]
         for name in clients:
             procs[name].send_signal(signal.SIGTERM)
-        codes = {name: procs[name].wait(10) for name in clients}
+        codes = {name: procs[name].wait(60) for name in clients}
         procs["router"].send_signal(signal.SIGTERM)
-        codes["router"] = procs["router"].wait(10)
+        codes["router"] = procs["router"].wait(60)
     finally:
         for p in procs.values():
             if p.poll() is None:

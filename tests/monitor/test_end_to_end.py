@@ -210,9 +210,14 @@ def run_scenario(tmp: Path, ingest: str) -> dict:
             if p.poll() is None:
                 p.kill()
                 p.wait()
-    time.sleep(0.3)
     reading[0] = False
     reader.join(2)
+    notify.setblocking(False)  # the daemon has exited: what it sent is in the socket, read it all
+    while True:
+        try:
+            notes.append(notify.recv(4096).decode())
+        except (BlockingIOError, OSError):
+            break
     notify.close()
     return {"status0": status0, "status": status, "alerts": lines(tmp / "alerts.out"),
             "live": lines(tmp / "daemon.out"), "tmp": tmp, "notify": notes, **extra}

@@ -6,7 +6,6 @@ import os
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -21,6 +20,7 @@ from monitor.recording import (
     load_signal,
     salvage_directory,
 )
+from testkit import wait_for
 
 KEY = "plant/site1/pump3/de/accel/x"
 FS = 25_600.0
@@ -89,8 +89,8 @@ def test_segments_rotate_by_size_and_retention_keeps_the_total_bounded(tmp_path)
 def test_segments_rotate_by_age(tmp_path):
     with Recorder(tmp_path, segment_max_age_s=0.2) as rec:
         rec.write_raw(KEY, block(0))
-        # the flusher thread (every 0.25 s) rotates the 0.2 s old segment; 0.8 s leaves room for a loaded machine
-        time.sleep(0.8)
+        # the flusher thread (every 0.25 s) rotates the segment once it is 0.2 s old: the second one opens
+        assert wait_for(lambda: rec.stats.segments == 2, 30)
         rec.write_raw(KEY, block(1))
     files = sorted(tmp_path.glob("*.mcap"))
     per_file = [[wire.decode_header(m.data).seq for m in RecordingReader(p).iter_messages()] for p in files]
@@ -104,15 +104,13 @@ from monitor import wire
 from monitor.recording import Recorder
 rec = Recorder(sys.argv[1], metadata={"who": "killed"}, flush_interval_s=1.0)
 fs, n, t0 = 25600.0, 1024, 1_700_000_000_000_000_000
-start = time.monotonic()
 seq = 0
 while True:
-    due = start + seq * n / fs          # paced in real time, like a live stream
-    time.sleep(max(0.0, due - time.monotonic()))
     x = np.random.default_rng(seq).normal(size=n)
     rec.write_raw("plant/site1/pump3/de/accel/x", wire.encode_array(x, fs, t0 + round(seq * n * 1e9 / fs), seq))
     print(seq, flush=True)
     seq += 1
+    time.sleep(n / fs)  # a block's time between writes: never faster than real time, even after a stall
 """
 
 
@@ -120,23 +118,25 @@ def test_sigkill_mid_recording_is_salvaged_losing_at_most_one_flush_interval(tmp
     repo = str(Path(__file__).resolve().parents[2])
     proc = subprocess.Popen([sys.executable, "-c", RECORDER_SCRIPT, str(tmp_path), repo],
                             stdout=subprocess.PIPE, text=True)
-    written = -1
-    start = time.monotonic()
-    while time.monotonic() - start < 3.3:  # ~3 s of recording, killed between flushes
-        line = proc.stdout.readline()
-        written = int(line)
+    said = -1
+    while said < 65:  # 2.6 s of signal written (1024 samples at 25.6 kHz a block): between flushes
+        said = int(proc.stdout.readline())
     os.kill(proc.pid, signal.SIGKILL)
     proc.wait()
+    rest = proc.stdout.read().split()  # lines it printed that were still in the pipe
+    written = int(rest[-1]) if rest else said  # the last block it said it wrote
     parts = list(tmp_path.glob("*.mcap.part"))
     assert len(parts) == 1
     results = salvage_directory(tmp_path)
     assert not list(tmp_path.glob("*.part"))
     seqs = [wire.decode_header(m.data).seq for m in RecordingReader(results[0].output).iter_messages()]
     assert seqs == list(range(len(seqs)))  # nothing before the cut is lost or reordered
-    lost_s = (written + 1 - len(seqs)) * 1024 / 25600
-    # the flush interval is 1 s; one block (40 ms) may have been written after the parent read its line
+    lost_s = (written + 1 - len(seqs)) * 1024 / 25600  # in signal time: blocks said written, not recorded
+    # The recorder flushes at the first write at least 1 s after its last flush: unflushed are the blocks
+    # written less than 1 s after it, at most 1 s / 40 ms of them at the pace above, plus one for rounding;
+    # and one block may be written (and flushed) but killed before its line is printed.
     print(f"lost {lost_s:.3f} s of {(written + 1) * 1024 / 25600:.2f} s, salvage stopped at: {results[0].error}")
-    assert 0 <= lost_s <= 1.0 + 1024 / 25600
+    assert -1024 / 25600 <= lost_s <= 1.0 + 1024 / 25600
     assert RecordingReader(results[0].output).metadata()["who"] == "killed"
 
 

@@ -1,9 +1,9 @@
 """sd_notify over a real AF_UNIX datagram socket, and journald priority prefixes."""
 import logging
 import socket
-import time
 
 from monitor.service import JournalFormatter, SystemdNotifier
+from testkit import wait_for
 
 
 def test_notify_reaches_the_socket(tmp_path):
@@ -32,8 +32,9 @@ def test_watchdog_stops_when_unhealthy(tmp_path):
     server.bind(path)
     server.setblocking(False)
     n = SystemdNotifier({"NOTIFY_SOCKET": path, "WATCHDOG_USEC": "30000"})
-    n.start_watchdog(healthy=lambda: False)
-    time.sleep(0.1)
+    asked = []
+    n.start_watchdog(healthy=lambda: asked.append(1) is None and False)
+    assert wait_for(lambda: len(asked) >= 3)  # three watchdog periods, each asked and answered unhealthy
     n.close()
     try:
         server.recv(1024)

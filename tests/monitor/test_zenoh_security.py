@@ -66,13 +66,16 @@ def test_gateway_writes_only_its_own_site_and_reader_only_reads(pki, router):
     with _client(pki, router, "reader") as reader, _client(pki, router, "reader") as other_reader, \
             _client(pki, router, "gw-north") as gw:
         reader.declare_subscriber("plant/**", lambda s: got.append((str(s.key_expr), s.payload.to_bytes())))
-        time.sleep(0.3)  # let the subscriber's declaration reach the router
-        gw.put("plant/north/pump1/de/alert", b"allowed")
+        allowed = gw.declare_publisher("plant/north/pump1/de/alert")
+        assert _wait_for(lambda: allowed.matching_status.matching, 30)  # the subscription reached the router
+        allowed.put(b"allowed")
         gw.put("plant/south/pump1/de/alert", b"forbidden: another site's key")
         # From another session: a session's own puts reach its own subscribers without the router.
         other_reader.put("plant/north/pump1/de/alert", b"forbidden: readers cannot write")
         assert _wait_for(lambda: any(k == "plant/north/pump1/de/alert" for k, _ in got))
-        time.sleep(0.3)  # give the forbidden puts every chance to arrive (they must not)
+        # A bounded wait for what must not happen (no event to wait for): on a loaded machine it could
+        # miss a late forbidden put, never fail a right router.
+        time.sleep(0.3)
     assert got == [("plant/north/pump1/de/alert", b"allowed")]
 
 

@@ -181,11 +181,11 @@ def _receiver_then_process(rx, kind: str, options: dict, skip: int | None):
     args = [sys.executable, str(HERE / "transport_helpers.py"), "send", kind, json.dumps(options), str(N_BLOCKS)]
     if skip is not None:
         args.append(str(skip))
-    proc = subprocess.Popen(args, stderr=subprocess.PIPE, text=True)
-    try:
-        got = receive(rx, 2 * N_BLOCKS - (2 if skip is not None else 0), timeout=10.0)
+    proc = subprocess.Popen(args, stdin=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:  # deadlines for a sender that starts a Python process (and numpy, zenoh) on a loaded machine
+        got = receive(rx, 2 * N_BLOCKS - (2 if skip is not None else 0), timeout=60.0)
     finally:
-        _, err = proc.communicate(timeout=20)
+        _, err = proc.communicate(timeout=60)  # closes its stdin: the sender may close its session
     assert proc.returncode == 0, err
     return got
 

@@ -4,7 +4,6 @@ from __future__ import annotations
 import json
 import socket
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -51,7 +50,9 @@ def send_blocks(kind: str, options: dict, n: int, skip: int | None = None) -> No
                 continue
             t.send(KEY_X, payload(seq, 0))
             t.send(KEY_Y, payload(seq, 1))
-        time.sleep(0.3)  # let the last batch leave before the session closes
+        # The session stays open until the receiving test closes our stdin (it has everything, or gave
+        # up): closing at once could drop the last batch still queued in the session.
+        sys.stdin.read()
 
 
 if __name__ == "__main__":

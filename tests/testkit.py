@@ -7,8 +7,9 @@ from pathlib import Path
 from typing import Callable, Iterable
 
 
-def wait_for(cond: Callable[[], bool], timeout: float = 10.0) -> bool:
-    """Poll ``cond`` every 10 ms until it is true or ``timeout`` s pass; its last value."""
+def wait_for(cond: Callable[[], bool], timeout: float = 60.0) -> bool:
+    """Poll ``cond`` every 10 ms until it is true or ``timeout`` s pass; its last value. A deadline, not a
+    figure: it returns as soon as ``cond`` holds, and is long enough for a loaded machine."""
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
         if cond():

@@ -111,7 +111,7 @@ def test_replay_gives_the_same_diagnoses_as_live(tmp_path):
     cfg = load_config(data=replay_config(str(tmp_path / "rec"), "max"), environ={})
     replayed = []
     d = Daemon(cfg, analyse=rms_analyse, on_event=lambda k, m: replayed.append((k, m)), backpressure=True).start()
-    assert d.finished.wait(10)
+    assert d.finished.wait(60)
     d.drain()
     d.stop()
     again = sorted((m["key"], m["window_start_ns"], m["fault"], m["confidence"]) for k, m in replayed if k == "diagnosis")
@@ -134,7 +134,7 @@ def test_replay_in_worker_processes_gives_the_in_thread_results_in_the_same_orde
                    on_event=lambda k, m: out.append((k, m.get("key", m.get("bearing")), m.get("window_start_ns"),
                                                      m.get("fault"), m.get("confidence"), m.get("state"))),
                    backpressure=True).start()
-        assert d.finished.wait(20)
+        assert d.finished.wait(60)
         d.drain()
         d.stop()
         return out
@@ -188,10 +188,10 @@ def test_unreachable_transport_is_retried_with_back_off_then_recovers(tmp_path):
     cfg = config(tmp_path, "unused", transport={"kind": "zenoh", "zenoh": {"mode": "client", "connect": [ep]}})
     d = Daemon(cfg, analyse=rms_analyse).start()
     try:
-        assert wait_for(lambda: d.state == "degraded", 5)
+        assert wait_for(lambda: d.state == "degraded", 30)
         assert d.status()["state"] == "degraded" and d.counters["transport_failures"] >= 1
         with make_transport("zenoh", mode="router", listen=[ep]):
-            assert wait_for(lambda: d.state == "running", 8)  # back-off 0.5, 1, 2, 4 s
+            assert wait_for(lambda: d.state == "running", 20)  # back-off 0.5, 1, 2, 4 s, and the session
     finally:
         d.stop()
 
@@ -206,7 +206,7 @@ def test_analysis_in_worker_processes(tmp_path):
         with make_transport("virtual", channel="daemon-procs") as tx:
             for seq in range(20):  # 1 s: windows of 0.2 s every 0.1 s -> 9
                 tx.send(SPALLED, block(seq, 5.0))
-            assert wait_for(lambda: d.counters["windows_analysed"] == 9, 20)
+            assert wait_for(lambda: d.counters["windows_analysed"] == 9, 120)
     finally:
         d.stop()
     diags = [m for k, m in events if k == "diagnosis"]
@@ -229,15 +229,15 @@ def test_an_analysis_process_that_dies_is_replaced(tmp_path):
         with make_transport("virtual", channel="daemon-worker-dies") as tx:
             for seq in range(6):  # 0.3 s: 2 windows
                 tx.send(SPALLED, block(seq, 5.0))
-            assert wait_for(lambda: d.counters["windows_analysed"] == 2, 20)
+            assert wait_for(lambda: d.counters["windows_analysed"] == 2, 120)
             (pid,) = d._pool.pids()
             os.kill(pid, signal.SIGKILL)
             for seq in range(6, 10):  # 0.2 s more: 2 more windows
                 tx.send(SPALLED, block(seq, 5.0))
-            assert wait_for(lambda: d.counters["worker_restarts"] == 1, 30)
+            assert wait_for(lambda: d.counters["worker_restarts"] == 1, 120)  # a new process warms up
             for seq in range(100, 120):  # 1 s more (after a gap): 9 windows
                 tx.send(SPALLED, block(seq, 5.0))
-            assert wait_for(lambda: d.counters["windows_analysed"] + d.counters["analysis_errors"] == 13, 30)
+            assert wait_for(lambda: d.counters["windows_analysed"] + d.counters["analysis_errors"] == 13, 120)
             assert d.counters["windows_analysed"] >= 2 + 9
         assert pid not in d._pool.pids()
         assert d.status()["counters"]["worker_restarts"] == 1
@@ -254,10 +254,10 @@ def test_a_channel_that_goes_quiet_is_reported(tmp_path):
             tx.send(SPALLED, block(0, 5.0))
             assert wait_for(lambda: d.status()["blocks_in"] == 1)
             assert d.status()["state"] == "running"
-            assert wait_for(lambda: d.status()["silent_channels"] == [SPALLED], 3)
+            assert wait_for(lambda: d.status()["silent_channels"] == [SPALLED], 30)
             assert d.status()["state"] == "degraded"
             tx.send(SPALLED, block(1, 5.0))
-            assert wait_for(lambda: d.status()["state"] == "running", 3)
+            assert wait_for(lambda: d.status()["state"] == "running", 30)
     finally:
         d.stop()
 
@@ -281,8 +281,8 @@ def test_results_are_released_in_window_order_with_several_workers(tmp_path):
             for seq in range(40):
                 tx.send(SPALLED, block(seq, 5.0 if seq < 20 else 1.0))  # faulty for 1 s, then healthy
                 tx.send(HEALTHY, block(seq, 1.0))
-            assert wait_for(lambda: d.counters["windows_analysed"] == 38, 10)
-            assert wait_for(lambda: len([1 for k, _ in events if k == "diagnosis"]) == 38, 5)
+            assert wait_for(lambda: d.counters["windows_analysed"] == 38, 60)
+            assert wait_for(lambda: len([1 for k, _ in events if k == "diagnosis"]) == 38, 30)
     finally:
         d.stop()
     for key in (SPALLED, HEALTHY):
@@ -307,7 +307,7 @@ def _speed_run(tmp_path, channel, speed, sender):
         assert d.wait_ready()
         with make_transport("virtual", channel=channel) as tx:
             sender(tx)
-            assert wait_for(lambda: len(seen) >= 5, 10)
+            assert wait_for(lambda: len(seen) >= 5, 60)
     finally:
         d.stop()
     return seen

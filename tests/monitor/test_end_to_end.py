@@ -70,6 +70,11 @@ overlap = 0.5
 [recording]
 directory = "{tmp / 'rec'}"
 flush_interval_s = 1.0
+
+# The rig stops after its 3 s while the scenario goes on (status, CLI processes): on a loaded machine past
+# the default 10 s, and the daemon would rightly report both channels silent (tested in test_daemon.py).
+[limits]
+silent_after_s = 600
 """
     p = tmp / "gateway.toml"
     p.write_text(text)

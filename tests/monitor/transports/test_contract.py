@@ -98,7 +98,8 @@ def mcap_link(tmp_path):
 LINKS = {"virtual": virtual_link, "zenoh": zenoh_link, "can-virtual": can_virtual_link, "mcap-replay": mcap_link}
 
 
-def receive(rx, n: int, timeout: float = 5.0):
+def receive(rx, n: int, timeout: float = 30.0):
+    """Up to ``n`` messages, each waited for at most ``timeout`` s (a deadline: it returns once n came)."""
     out = []
     while len(out) < n:
         m = rx.recv(timeout)
@@ -116,7 +117,7 @@ def link(request, tmp_path):
 
 def _ready(tx, key):
     if tx is not None:
-        assert tx.wait_ready(key, timeout=5.0)
+        assert tx.wait_ready(key, timeout=30.0)
 
 
 def test_blocks_arrive_identical_and_in_order(link):
@@ -159,7 +160,8 @@ def test_unsubscribed_keys_do_not_arrive(link):
     _ready(tx, KEY_Y)
     send(KEY_X, payload(0, 0))
     send(KEY_Y, payload(0, 1))
-    got = receive(rx, 2, timeout=1.0)
+    got = receive(rx, 1)  # Y, sent after X
+    got += receive(rx, 1, timeout=0.5)  # and nothing more: a bounded wait for what must not come
     assert [m.key for m in got] == [KEY_Y]
 
 

@@ -111,7 +111,7 @@ def test_replay_gives_the_same_diagnoses_as_live(tmp_path):
     cfg = load_config(data=replay_config(str(tmp_path / "rec"), "max"), environ={})
     replayed = []
     d = Daemon(cfg, analyse=rms_analyse, on_event=lambda k, m: replayed.append((k, m)), backpressure=True).start()
-    assert d.finished.wait(10)
+    assert d.finished.wait(60)
     d.drain()
     d.stop()
     again = sorted((m["key"], m["window_start_ns"], m["fault"], m["confidence"]) for k, m in replayed if k == "diagnosis")
@@ -134,7 +134,7 @@ def test_replay_in_worker_processes_gives_the_in_thread_results_in_the_same_orde
                    on_event=lambda k, m: out.append((k, m.get("key", m.get("bearing")), m.get("window_start_ns"),
                                                      m.get("fault"), m.get("confidence"), m.get("state"))),
                    backpressure=True).start()
-        assert d.finished.wait(20)
+        assert d.finished.wait(60)
         d.drain()
         d.stop()
         return out
@@ -145,26 +145,38 @@ def test_replay_in_worker_processes_gives_the_in_thread_results_in_the_same_orde
 
 
 def test_overload_drops_windows_counted_and_ingest_does_not_wait(tmp_path):
-    def slow(*a, **k):
-        time.sleep(0.2)
+    """The analysis is stuck (an event it waits for): the ingest still takes every block, the 2-window queue
+    fills, and every window beyond it is dropped and counted; released, the queued windows are analysed."""
+    import threading
+
+    release = threading.Event()
+    started = []
+
+    def stuck(*a, **k):
+        started.append(1)
+        release.wait(60)
         return rms_analyse(*a, **k)
 
     cfg = config(tmp_path, "daemon-slow", limits={"analysis_queue_windows": 2})
-    d = Daemon(cfg, analyse=slow).start()
-    assert d.wait_ready()
-    with make_transport("virtual", channel="daemon-slow") as tx:
-        t = time.monotonic()
-        for seq in range(40):
-            tx.send(SPALLED, block(seq, 5.0))
-        assert wait_for(lambda: d.status()["blocks_in"] == 40)
-        ingest_s = time.monotonic() - t
-    s = d.status()
-    d.stop()
-    # 19 windows at 0.2 s each would take 3.8 s to analyse; ingest finished long before (no waiting), and
-    # everything that did not fit the 2-window queue is counted.
-    assert ingest_s < 2.0
-    assert s["counters"]["windows_dropped"] >= 10
-    assert s["counters"]["windows_dropped"] + s["counters"]["windows_analysed"] + s["analysis_queue"] <= 19
+    d = Daemon(cfg, analyse=stuck).start()
+    try:
+        assert d.wait_ready()
+        with make_transport("virtual", channel="daemon-slow") as tx:
+            for seq in range(4):  # 0.2 s: the first window, which the one analysis thread takes
+                tx.send(SPALLED, block(seq, 5.0))
+            assert wait_for(lambda: len(started) == 1)
+            for seq in range(4, 40):  # 1.8 s more: windows 2 to 19 (0.2 s every 0.1 s)
+                tx.send(SPALLED, block(seq, 5.0))
+            # 19 windows: 1 held by the stuck analysis, 2 queued, 16 dropped: all while it is still stuck
+            assert wait_for(lambda: d.counters["windows_dropped"] == 16)
+            s = d.status()
+            assert s["blocks_in"] == 40 and s["analysis_queue"] == 2 and s["counters"]["windows_analysed"] == 0
+            release.set()
+            assert wait_for(lambda: d.counters["windows_analysed"] == 3)
+            assert d.counters["windows_dropped"] == 16 and len(started) == 3
+    finally:
+        release.set()
+        d.stop()
 
 
 def test_unreachable_transport_is_retried_with_back_off_then_recovers(tmp_path):
@@ -176,10 +188,10 @@ def test_unreachable_transport_is_retried_with_back_off_then_recovers(tmp_path):
     cfg = config(tmp_path, "unused", transport={"kind": "zenoh", "zenoh": {"mode": "client", "connect": [ep]}})
     d = Daemon(cfg, analyse=rms_analyse).start()
     try:
-        assert wait_for(lambda: d.state == "degraded", 5)
+        assert wait_for(lambda: d.state == "degraded", 30)
         assert d.status()["state"] == "degraded" and d.counters["transport_failures"] >= 1
         with make_transport("zenoh", mode="router", listen=[ep]):
-            assert wait_for(lambda: d.state == "running", 8)  # back-off 0.5, 1, 2, 4 s
+            assert wait_for(lambda: d.state == "running", 20)  # back-off 0.5, 1, 2, 4 s, and the session
     finally:
         d.stop()
 
@@ -194,7 +206,7 @@ def test_analysis_in_worker_processes(tmp_path):
         with make_transport("virtual", channel="daemon-procs") as tx:
             for seq in range(20):  # 1 s: windows of 0.2 s every 0.1 s -> 9
                 tx.send(SPALLED, block(seq, 5.0))
-            assert wait_for(lambda: d.counters["windows_analysed"] == 9, 20)
+            assert wait_for(lambda: d.counters["windows_analysed"] == 9, 120)
     finally:
         d.stop()
     diags = [m for k, m in events if k == "diagnosis"]
@@ -217,15 +229,15 @@ def test_an_analysis_process_that_dies_is_replaced(tmp_path):
         with make_transport("virtual", channel="daemon-worker-dies") as tx:
             for seq in range(6):  # 0.3 s: 2 windows
                 tx.send(SPALLED, block(seq, 5.0))
-            assert wait_for(lambda: d.counters["windows_analysed"] == 2, 20)
+            assert wait_for(lambda: d.counters["windows_analysed"] == 2, 120)
             (pid,) = d._pool.pids()
             os.kill(pid, signal.SIGKILL)
             for seq in range(6, 10):  # 0.2 s more: 2 more windows
                 tx.send(SPALLED, block(seq, 5.0))
-            assert wait_for(lambda: d.counters["worker_restarts"] == 1, 30)
+            assert wait_for(lambda: d.counters["worker_restarts"] == 1, 120)  # a new process warms up
             for seq in range(100, 120):  # 1 s more (after a gap): 9 windows
                 tx.send(SPALLED, block(seq, 5.0))
-            assert wait_for(lambda: d.counters["windows_analysed"] + d.counters["analysis_errors"] == 13, 30)
+            assert wait_for(lambda: d.counters["windows_analysed"] + d.counters["analysis_errors"] == 13, 120)
             assert d.counters["windows_analysed"] >= 2 + 9
         assert pid not in d._pool.pids()
         assert d.status()["counters"]["worker_restarts"] == 1
@@ -242,10 +254,10 @@ def test_a_channel_that_goes_quiet_is_reported(tmp_path):
             tx.send(SPALLED, block(0, 5.0))
             assert wait_for(lambda: d.status()["blocks_in"] == 1)
             assert d.status()["state"] == "running"
-            assert wait_for(lambda: d.status()["silent_channels"] == [SPALLED], 3)
+            assert wait_for(lambda: d.status()["silent_channels"] == [SPALLED], 30)
             assert d.status()["state"] == "degraded"
             tx.send(SPALLED, block(1, 5.0))
-            assert wait_for(lambda: d.status()["state"] == "running", 3)
+            assert wait_for(lambda: d.status()["state"] == "running", 30)
     finally:
         d.stop()
 
@@ -269,8 +281,8 @@ def test_results_are_released_in_window_order_with_several_workers(tmp_path):
             for seq in range(40):
                 tx.send(SPALLED, block(seq, 5.0 if seq < 20 else 1.0))  # faulty for 1 s, then healthy
                 tx.send(HEALTHY, block(seq, 1.0))
-            assert wait_for(lambda: d.counters["windows_analysed"] == 38, 10)
-            assert wait_for(lambda: len([1 for k, _ in events if k == "diagnosis"]) == 38, 5)
+            assert wait_for(lambda: d.counters["windows_analysed"] == 38, 60)
+            assert wait_for(lambda: len([1 for k, _ in events if k == "diagnosis"]) == 38, 30)
     finally:
         d.stop()
     for key in (SPALLED, HEALTHY):
@@ -295,7 +307,7 @@ def _speed_run(tmp_path, channel, speed, sender):
         assert d.wait_ready()
         with make_transport("virtual", channel=channel) as tx:
             sender(tx)
-            assert wait_for(lambda: len(seen) >= 5, 10)
+            assert wait_for(lambda: len(seen) >= 5, 60)
     finally:
         d.stop()
     return seen

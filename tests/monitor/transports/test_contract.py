@@ -98,7 +98,8 @@ def mcap_link(tmp_path):
 LINKS = {"virtual": virtual_link, "zenoh": zenoh_link, "can-virtual": can_virtual_link, "mcap-replay": mcap_link}
 
 
-def receive(rx, n: int, timeout: float = 5.0):
+def receive(rx, n: int, timeout: float = 30.0):
+    """Up to ``n`` messages, each waited for at most ``timeout`` s (a deadline: it returns once n came)."""
     out = []
     while len(out) < n:
         m = rx.recv(timeout)
@@ -116,7 +117,7 @@ def link(request, tmp_path):
 
 def _ready(tx, key):
     if tx is not None:
-        assert tx.wait_ready(key, timeout=5.0)
+        assert tx.wait_ready(key, timeout=30.0)
 
 
 def test_blocks_arrive_identical_and_in_order(link):
@@ -159,7 +160,8 @@ def test_unsubscribed_keys_do_not_arrive(link):
     _ready(tx, KEY_Y)
     send(KEY_X, payload(0, 0))
     send(KEY_Y, payload(0, 1))
-    got = receive(rx, 2, timeout=1.0)
+    got = receive(rx, 1)  # Y, sent after X
+    got += receive(rx, 1, timeout=0.5)  # and nothing more: a bounded wait for what must not come
     assert [m.key for m in got] == [KEY_Y]
 
 
@@ -181,11 +183,11 @@ def _receiver_then_process(rx, kind: str, options: dict, skip: int | None):
     args = [sys.executable, str(HERE / "transport_helpers.py"), "send", kind, json.dumps(options), str(N_BLOCKS)]
     if skip is not None:
         args.append(str(skip))
-    proc = subprocess.Popen(args, stderr=subprocess.PIPE, text=True)
-    try:
-        got = receive(rx, 2 * N_BLOCKS - (2 if skip is not None else 0), timeout=10.0)
+    proc = subprocess.Popen(args, stdin=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:  # deadlines for a sender that starts a Python process (and numpy, zenoh) on a loaded machine
+        got = receive(rx, 2 * N_BLOCKS - (2 if skip is not None else 0), timeout=60.0)
     finally:
-        _, err = proc.communicate(timeout=20)
+        _, err = proc.communicate(timeout=60)  # closes its stdin: the sender may close its session
     assert proc.returncode == 0, err
     return got
 
@@ -253,8 +255,9 @@ def test_key_matching_semantics():
 
 def test_an_ended_replay_returns_at_once(tmp_path):
     """A replay that has delivered its last message is `finished`, and `recv` returns None at once however
-    long the timeout (it used to poll until the timeout: up to 0.1 s of CPU at the end of every replay)."""
-    import time
+    long the timeout, None included (it used to poll until the timeout: up to 0.1 s of CPU at the end of
+    every replay, and for ever without one)."""
+    import threading
 
     from monitor.recording import Recorder
 
@@ -263,7 +266,9 @@ def test_an_ended_replay_returns_at_once(tmp_path):
     with make_transport("mcap", path=str(tmp_path / "rec")) as t:
         t.subscribe("plant/**")
         assert not t.finished and t.recv(5.0) is not None
-        start = time.monotonic()
-        assert t.recv(5.0) is None and t.finished
-        assert t.recv(5.0) is None
-        assert time.monotonic() - start < 0.5
+        got = []
+        waiting = threading.Thread(target=lambda: got.extend([t.recv(3600.0), t.recv(None), t.recv(3600.0)]),
+                                   daemon=True)
+        waiting.start()
+        waiting.join(60)  # an hour's timeout, and none: only a replay that knows it has ended returns by now
+        assert not waiting.is_alive() and got == [None, None, None] and t.finished

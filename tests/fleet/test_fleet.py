@@ -56,6 +56,11 @@ speed = {{ source = "fixed", rpm = 5000 }}
 [windows]
 length_s = 0.5
 overlap = 0.5
+# The rig stops after 2.5 s while the scenario goes on until every site's alarm is in: under load that
+# can be more than the default 10 s of silence, and a silent channel is rightly a sensor_fault warning.
+# Silence has its own tests (test_daemon); here it would only be a slow machine's artefact.
+[limits]
+silent_after_s = 600
 [recording]
 directory = "{tmp / ('rec-' + site)}"
 """)

@@ -46,16 +46,21 @@ def test_design_is_balanced_and_varied():
     assert all(len(c.defects) == 0 for c in cases if c.label == "healthy")
 
 
+#: Window accuracy and macro-F1 each kind measured on these seeds (24 unseen recordings, one window each:
+#: one window is 0.042): svm 0.875 / 0.873, mlp 0.958 / 0.958, forest 1.0 / 1.0. The floors are one window
+#: under them — a regression of more than one recording fails, the seeded run itself never does.
+FLOORS = {"svm": (0.83, 0.82), "mlp": (0.91, 0.91), "forest": (0.95, 0.95)}
+
+
 @pytest.mark.parametrize("kind", KINDS)
-def test_each_kind_beats_chance_on_unseen_recordings(rig_data, kind):
+def test_each_kind_keeps_its_measured_accuracy_on_unseen_recordings(rig_data, kind):
     train, test = rig_data
     model = FaultClassifier(kind=kind, features=default_features(), grid={})
     assert model.fit(train.X, train.y, train.groups) is model
     ev = evaluate(model, test)
-    # Chance is 0.25 for four balanced classes. 0.6 is a wide margin, and below what each kind
-    # measured on these seeds (svm 0.75, mlp 0.88, forest 0.92 window accuracy).
-    assert ev["windows"]["accuracy"] >= 0.6
-    assert ev["windows"]["macro_f1"] >= 0.55
+    acc_floor, f1_floor = FLOORS[kind]
+    assert ev["windows"]["accuracy"] >= acc_floor
+    assert ev["windows"]["macro_f1"] >= f1_floor
     assert np.array(ev["windows"]["confusion"]).sum() == len(test)
 
 

@@ -6,7 +6,7 @@ BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 DATA   ?= ../shared/data/cwru
 
-.PHONY: run test bench soak validate setup clean
+.PHONY: run test bench soak exit-stress validate setup clean
 
 setup: $(STAMP)
 
@@ -28,6 +28,11 @@ bench: $(STAMP)
 # Not part of `make test`: 16 channels of sustained load with faults injected (deploy/soak.py).
 soak: $(STAMP)
 	SOAK_MINUTES=$(or $(SOAK_MINUTES),10) $(BIN)/python deploy/soak.py
+
+# Not part of `make test`: every command that opens a zenoh session, started and stopped many times under
+# load, counting the exits that are not clean (issue 16: SIGABRT at exit). deploy/exit_stress.py.
+exit-stress: $(STAMP)
+	EXIT_STRESS_ROUNDS=$(or $(EXIT_STRESS_ROUNDS),20) $(BIN)/python deploy/exit_stress.py
 
 validate: $(STAMP)
 	$(BIN)/bearing-monitor validate $(DATA)

@@ -47,6 +47,9 @@ log = logging.getLogger("bearing_monitor.daemon")
 
 Analyse = Callable[..., Any]
 _STOP = object()
+#: How long `Daemon.stop` waits for each thread once nothing can block it any more (sessions closed,
+#: analysis processes ended): what is left of the window or message it holds.
+_JOIN_AFTER_CLOSE_S = 10.0
 
 
 def default_analyse(samples, fs, geometry, shaft_hz, *, provenance=None):
@@ -344,7 +347,15 @@ class Daemon:
         return not self._queue.unfinished_tasks
 
     def stop(self, timeout: float = 1.0) -> None:
-        """Stop ingest and analysis, finish the recording, close the sessions (idempotent)."""
+        """Stop ingest and analysis, close the sessions, end the analysis processes, finish the recording
+        (idempotent).
+
+        In this order (issue 16): the threads get ``timeout`` s to finish what they hold; then the zenoh
+        sessions close (a thread still in a congested put is released) and the analysis processes end (a
+        thread still waiting for one gets EOF); then every thread of ours is joined before the recording
+        is finished and this returns. A thread left inside zenoh's native code when the interpreter
+        finalises aborts the process ("FATAL: exception not rethrown"), so none may outlive `stop`.
+        """
         if self._stop.is_set():
             return
         self._stop.set()
@@ -359,11 +370,17 @@ class Daemon:
         self.state = "stopped"
         if self.live_page is not None:
             self.live_page.stop()
+        self._close_transports()
         if self._pool is not None:
             self._pool.close()
+        for t in self._threads:
+            t.join(_JOIN_AFTER_CLOSE_S)
+            if t.is_alive():
+                log.error("thread %s did not stop %.0f s after its transports and analysis processes "
+                          "closed", t.name, _JOIN_AFTER_CLOSE_S)
+        self._close_transports()  # one the ingest thread opened while stopping
         if self.recorder is not None:
             self.recorder.close()
-        self._close_transports()
 
     def _close_transports(self) -> None:
         with self._pub_lock:
@@ -844,16 +861,9 @@ class Daemon:
 
 def run_until_signal(daemon: Daemon, duration_s: float | None = None) -> int:
     """Run a started daemon until SIGTERM/SIGINT (or ``duration_s``); systemd notify + watchdog if set up."""
-    import signal
+    from monitor.service import StopSignal, SystemdNotifier
 
-    from monitor.service import SystemdNotifier
-
-    stop = threading.Event()
-
-    def on_signal(signum, frame):
-        stop.set()
-
-    old = {s: signal.signal(s, on_signal) for s in (signal.SIGTERM, signal.SIGINT)}
+    stop = StopSignal().install()  # not a threading.Event: see StopSignal
     notifier = SystemdNotifier()
     try:
         daemon.wait_ready(timeout=5.0)
@@ -874,6 +884,5 @@ def run_until_signal(daemon: Daemon, duration_s: float | None = None) -> int:
         notifier.stopping()
         daemon.stop()
         notifier.close()
-        for s, h in old.items():
-            signal.signal(s, h)
+        stop.restore()
     return 0

@@ -10,9 +10,57 @@ from __future__ import annotations
 
 import logging
 import os
+import signal
 import socket
 import sys
 import threading
+import time
+
+#: How often `StopSignal.wait` looks at its flag: the latency of a SIGTERM/SIGINT stop.
+_STOP_POLL_S = 0.05
+
+
+class StopSignal:
+    """Set by SIGTERM/SIGINT (`install`): what the command-line loops wait on, in the main thread.
+
+    Not a `threading.Event`: ``Event.wait`` holds the event's lock while it wakes up, and a signal
+    handler runs in the main thread between two bytecodes, so a handler calling ``Event.set`` there
+    waits for a lock its own thread holds, for ever (issue 16: a daemon that never ended after SIGTERM;
+    the stack showed ``on_signal -> Event.set`` inside ``Event.wait``). A handler here only stores a
+    flag, and `wait` sleeps in slices of `_STOP_POLL_S` (50 ms) until it is set.
+    Duck-compatible with the ``stop`` event `monitor.rigsource.publish_rig` takes.
+    """
+
+    def __init__(self) -> None:
+        self._set = False
+        self._old: dict = {}
+
+    def set(self) -> None:
+        self._set = True
+
+    def is_set(self) -> bool:
+        return self._set
+
+    def wait(self, timeout: float | None = None) -> bool:
+        """Sleep until set or ``timeout`` s (None: no limit) have passed; True if set."""
+        deadline = None if timeout is None else time.monotonic() + timeout
+        while not self._set:
+            remaining = _STOP_POLL_S if deadline is None else deadline - time.monotonic()
+            if remaining <= 0:
+                break
+            time.sleep(min(_STOP_POLL_S, remaining))
+        return self._set
+
+    def install(self, signals=(signal.SIGTERM, signal.SIGINT)) -> "StopSignal":
+        """Set this on each of ``signals`` (main thread only); `restore` puts the old handlers back."""
+        for s in signals:
+            self._old[s] = signal.signal(s, lambda *_: self.set())
+        return self
+
+    def restore(self) -> None:
+        for s, h in self._old.items():
+            signal.signal(s, h)
+        self._old.clear()
 
 
 class SystemdNotifier:

@@ -59,12 +59,11 @@ def rig_config_from(args: argparse.Namespace):
 
 
 def run(args: argparse.Namespace) -> int:
-    import signal
     import sys
-    import threading
 
     from monitor.cli._stream import zenoh_options
     from monitor.rigsource import publish_rig
+    from monitor.service import StopSignal
     from monitor.transports import make_transport
     from simulator.errors import InputError
 
@@ -82,9 +81,7 @@ def run(args: argparse.Namespace) -> int:
             options["port"] = args.can_port
             if args.can_multicast_interface:
                 options["multicast_interface"] = args.can_multicast_interface
-    stop = threading.Event()
-    for s in (signal.SIGTERM, signal.SIGINT):
-        signal.signal(s, lambda *_: stop.set())
+    stop = StopSignal().install()  # a threading.Event set by a signal handler can deadlock (StopSignal)
     with make_transport(args.transport, options) as t:
         first = cfg.keys_of(cfg.bearings[0])[0]
         if not t.wait_ready(first, timeout=10.0):

@@ -63,18 +63,15 @@ def router_config(args: argparse.Namespace):
 
 
 def run(args: argparse.Namespace) -> int:
-    import signal
     import sys
-    import threading
 
     import zenoh
 
+    from monitor.service import StopSignal
     from simulator.errors import InputError
 
     cfg, listen = router_config(args)
-    stop = threading.Event()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: stop.set())
+    stop = StopSignal().install()  # a threading.Event set by a signal handler can deadlock (StopSignal)
     try:
         session = zenoh.open(cfg)
     except zenoh.ZError as exc:

@@ -83,29 +83,10 @@ def run(args: argparse.Namespace) -> int:
     finally:
         stop_rig.set()
         if rig_thread is not None:
-            rig_thread.join(2.0)
-    _exit_now_if_service(rc)
+            # Joined, not abandoned: a daemon thread still in a zenoh put when the interpreter finalises
+            # aborts the process (issue 16). It stops within one block (0.1 s) of stop_rig.
+            rig_thread.join()
     return rc
-
-
-def _exit_now_if_service(rc: int) -> None:
-    """End the process without interpreter finalization once everything is stopped and flushed.
-
-    zenoh-python (1.10) may still drop a callback on one of its runtime threads just after a session is
-    closed; if that thread needs the GIL while the interpreter is finalizing, CPython ends it with
-    pthread_exit and the Rust frames abort the process ("FATAL: exception not rethrown", exit -6) — seen
-    in ~1 of 5 end-to-end runs and when a router stops at the same time. The daemon has finished its
-    recording and closed its sessions by now, so skipping finalization loses nothing. Only for the
-    command-line process itself (``bearing-monitor`` or ``python -c``), never inside another program.
-    """
-    import os
-    import sys
-    from pathlib import Path
-
-    if sys.argv and (sys.argv[0] == "-c" or Path(sys.argv[0]).name == "bearing-monitor"):
-        sys.stdout.flush()
-        sys.stderr.flush()
-        os._exit(rc)
 
 
 def _embedded_rig(endpoint: str, stop) -> None:

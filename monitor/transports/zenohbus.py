@@ -2,17 +2,26 @@
 
 FIELD_NOTES, all of which bit on this machine and shape this file:
 
-* the subscriber callback runs on zenoh's network thread: it only copies the payload into a bounded
-  `Inbox` and counts what does not fit; analysing there stalls BLOCK publishers and gets the link closed;
-* a session with a Python callback keeps a non-daemon thread alive, so an unclosed session hangs the
-  process at exit: `shutdown` closes it, the transport is a context manager, and an ``atexit`` hook closes
-  anything left open;
+* received samples and queries only get copied into a bounded `Inbox` (or answered from memory) and
+  what does not fit is counted; analysing on the receiving side stalls BLOCK publishers and gets the
+  link closed;
+* no Python callback is handed to zenoh (issue 16). zenoh-python runs each one on a ``threading.Thread``
+  it starts itself and never joins, a daemon thread whenever the declaring thread is one (the daemon
+  declares from its ingest thread). After ``session.close()`` that thread still has to wake up in native
+  code and return; when the interpreter is finalising by then, CPython ends it with ``pthread_exit``, the
+  forced unwind meets pyo3's ``catch_unwind`` and glibc aborts the process: "FATAL: exception not
+  rethrown", exit -6 (1 to 2 in 20 ``replay --publish`` exits under load; a core dump shows the
+  status queryable's thread in ``python_callback<Query>`` while the main thread is in ``Py_FinalizeEx``). Instead every subscriber and queryable gets a zenoh
+  FIFO channel and a receiving thread of ours, and `shutdown` closes in order: publishers, subscribers,
+  queryables, liveliness tokens, the session, then joins the receiving threads, which end when their
+  channels close. An ``atexit`` hook does the same for a transport left open; it runs before the
+  interpreter finalises, so no thread of ours is ever inside zenoh then;
 * a peer with nothing to listen on or connect to opens anyway and silently drops every put: refused here
   at start-up, like a client without ``connect``;
 * payloads are bytes; timestamps travel in the wire header (``z_serialize(int)`` is 32-bit).
 
 Besides the `Transport` API, zenoh offers what the daemon needs for late joiners and liveness:
-`declare_queryable`, `query`, `declare_token`, and `subscribe_liveliness`.
+`declare_queryable`, `query`, `declare_token`, and `alive`.
 """
 from __future__ import annotations
 
@@ -29,6 +38,13 @@ from monitor.transports.base import Inbox, Message, Transport, TransportOperatio
 
 _ENDPOINT = re.compile(r"^(tcp|udp|tls|quic|ws|unixsock-stream)/\S+$")
 _log_initialised = False
+#: Capacity of the zenoh channel between the network thread and a receiving thread: that of zenoh's own
+#: ``DefaultHandler``, which its Python callbacks use too. The receiving thread only moves items on (into
+#: the `Inbox`, which counts what it drops), so the channel stays near empty.
+_HANDOFF_ITEMS = 256
+#: How long `shutdown` waits for each receiving thread once its channel is closed (they end in well under
+#: a millisecond; the bound only keeps a wedged zenoh from hanging the exit).
+_RECEIVER_JOIN_S = 5.0
 
 
 class ZenohTls(TransportOptions):
@@ -126,18 +142,48 @@ class ZenohTransport(Transport):
         self._inbox = Inbox(self.options.queue_size, self.stats)
         self._publishers: dict[str, object] = {}
         self._publishers_lock = threading.Lock()
-        self._entities: list[object] = []
+        # Declared entities by kind, undeclared in this order by `_close`, and the receiving threads.
+        self._subscribers: list[object] = []
+        self._queryables: list[object] = []
+        self._tokens: list[object] = []
+        self._receivers: list[threading.Thread] = []
         self._congestion = (zenoh.CongestionControl.BLOCK if self.options.congestion == "block"
                             else zenoh.CongestionControl.DROP)
         self.session = zenoh.open(zenoh_config(self.options))
         atexit.register(self.shutdown)
 
+    def _receive(self, name: str, handler, handle: Callable) -> None:
+        """Start the thread that takes items off ``handler`` (a zenoh channel) and gives each to ``handle``.
+
+        Daemon, so a transport nobody shut down cannot hang the exit; `_close` (or the ``atexit`` hook,
+        which runs before the interpreter finalises) joins it. ``recv`` is called on the channel's
+        handler, not on the subscriber or queryable: pyo3 keeps the object borrowed while ``recv`` blocks,
+        and ``undeclare`` on a borrowed object fails ("Already borrowed").
+        """
+        def loop() -> None:
+            while True:
+                try:
+                    item = handler.recv()
+                except Exception:  # "channel is empty and closed": undeclared, or the session closed
+                    return
+                try:
+                    handle(item)
+                except Exception:  # one bad item never ends the thread (handle reports its own errors)
+                    pass
+                del item  # a Query sends its final reply when released: now, not at the next one
+
+        t = threading.Thread(target=loop, name=f"zenoh-rx {name}", daemon=True)
+        t.start()
+        self._receivers.append(t)
+
     def _on_sample(self, sample) -> None:
-        # Runs on zenoh's network thread: copy and enqueue only, never block (see module docstring).
+        # Copy and enqueue only, never block (see module docstring).
         self._inbox.offer(Message(str(sample.key_expr), sample.payload.to_bytes(), time.time_ns()))
 
     def _subscribe(self, key_expr: str) -> None:
-        self._entities.append(self.session.declare_subscriber(key_expr, self._on_sample))
+        sub = self.session.declare_subscriber(key_expr, self._zenoh.handlers.FifoChannel(_HANDOFF_ITEMS))
+        self._subscribers.append(sub)
+        self._receive(key_expr, sub.handler, self._on_sample)
 
     def _publisher(self, key: str):
         pub = self._publishers.get(key)
@@ -173,16 +219,21 @@ class ZenohTransport(Transport):
 
     # -- zenoh-only services used by the daemon and the CLI
     def declare_queryable(self, key: str, answer: Callable[[], bytes]) -> None:
-        """Answer queries on ``key`` with ``answer()`` (called on the network thread: keep it cheap)."""
+        """Answer queries on ``key`` with ``answer()`` (called on a receiving thread: keep it cheap)."""
         self._check_open()
 
         def on_query(query) -> None:
             try:
                 query.reply(key, answer())
-            except Exception as exc:  # a failing answer must not take down zenoh's thread
-                query.reply_err(f"{type(exc).__name__}: {exc}")
+            except Exception as exc:  # a failing answer must not end the receiving thread
+                try:
+                    query.reply_err(f"{type(exc).__name__}: {exc}")
+                except Exception:  # the session is closing: nobody to tell
+                    pass
 
-        self._entities.append(self.session.declare_queryable(key, on_query))
+        q = self.session.declare_queryable(key, self._zenoh.handlers.FifoChannel(_HANDOFF_ITEMS))
+        self._queryables.append(q)
+        self._receive(key, q.handler, on_query)
 
     def query(self, selector: str, timeout: float = 2.0) -> list[tuple[str, bytes]]:
         """Ask every queryable matching ``selector``; (key, payload) of each successful reply."""
@@ -196,7 +247,7 @@ class ZenohTransport(Transport):
     def declare_token(self, key: str) -> None:
         """A liveliness token on ``key``: subscribers see it vanish within ms when this process dies."""
         self._check_open()
-        self._entities.append(self.session.liveliness().declare_token(key))
+        self._tokens.append(self.session.liveliness().declare_token(key))
 
     def alive(self, key_expr: str, timeout: float = 2.0) -> list[str]:
         """Keys of the liveliness tokens currently matching ``key_expr``."""
@@ -211,10 +262,27 @@ class ZenohTransport(Transport):
         return len(list(info.routers_zid())) + len(list(info.peers_zid()))
 
     def _close(self) -> None:
+        """Undeclare publishers, subscribers, queryables and liveliness tokens, close the session, and
+        join the receiving threads (their channels are closed by then), in that order: when this returns,
+        no thread of ours is inside zenoh's native code (module docstring)."""
         atexit.unregister(self.shutdown)
+        with self._publishers_lock:
+            publishers = list(self._publishers.values())
+            self._publishers.clear()
+        for entity in (*publishers, *self._subscribers, *self._queryables, *self._tokens):
+            try:
+                entity.undeclare()
+            except Exception:  # in use by a put at this moment, or closed already: the session close below
+                pass           # undeclares it
         try:
             self.session.close()
-        except Exception:  # already closed by zenoh at interpreter exit
+        except Exception:  # closed already
             pass
-        self._publishers.clear()
-        self._entities.clear()
+        me = threading.current_thread()
+        for t in self._receivers:
+            if t is not me:
+                t.join(_RECEIVER_JOIN_S)
+        self._subscribers.clear()
+        self._queryables.clear()
+        self._tokens.clear()
+        self._receivers.clear()

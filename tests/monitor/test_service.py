@@ -57,3 +57,23 @@ def test_journal_priorities():
     rec = logging.LogRecord("x", logging.WARNING, __file__, 1, "disk full\nsecond line", None, None)
     assert f.format(rec) == "<4>disk full\n<4>second line"
     assert not JournalFormatter(journal=False).format(rec).startswith("<")
+
+
+def test_stop_signal_is_set_by_its_signal_and_restored():
+    """`StopSignal` (SIGTERM/SIGINT of the command-line loops): a handler that only stores a flag, never
+    `threading.Event.set`, which deadlocks when the signal lands while the main thread is in
+    ``Event.wait`` (a daemon that never stopped)."""
+    import os
+    import signal
+
+    from monitor.service import StopSignal
+
+    before = signal.getsignal(signal.SIGUSR1)
+    stop = StopSignal().install((signal.SIGUSR1,))
+    try:
+        assert not stop.wait(0.01)
+        os.kill(os.getpid(), signal.SIGUSR1)
+        assert stop.wait(10.0) and stop.is_set()
+    finally:
+        stop.restore()
+    assert signal.getsignal(signal.SIGUSR1) is before

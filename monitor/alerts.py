@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import datetime as _dt
 from collections import Counter, deque
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
@@ -71,6 +71,18 @@ def verdict_from_diagnosis(diagnosis: Any, time_ns: int) -> WindowVerdict:
                          severity=str(getattr(diagnosis, "severity", "none")),
                          severity_index=float(getattr(diagnosis, "severity_index", 0.0) or 0.0),
                          evidence=summary)
+
+
+_NS_MAX = 2**63 - 1  # int64 ns: year 2262
+
+
+def time_ns_of(value: Any, what: str = "time") -> int:
+    """``value`` as a time in integer ns since the epoch (0 ≤ t < 2⁶³), or ValueError: what a saved state
+    may hold before `iso_time` or an int64 array sees it."""
+    t = int(value)
+    if not 0 <= t <= _NS_MAX:
+        raise ValueError(f"{what} {value!r} is not a time in ns since the epoch")
+    return t
 
 
 def iso_time(time_ns: int) -> str:
@@ -203,6 +215,45 @@ class BearingAlertMachine:
         self.fault = fault if new != "ok" else "healthy"
         self.last_alert = alert
         return alert
+
+    def export_state(self) -> dict[str, Any]:
+        """Everything `restore_state` needs to go on where this machine is (the daemon's state file,
+        `monitor.statefile`), as JSON types: state, fault, since when, counters, the last alert and the
+        window votes of the persistence rule."""
+        return {"state": self.state, "fault": self.fault, "since_ns": self.since_ns,
+                "last_window_ns": self.last_window_ns, "windows": self.windows,
+                "unknown_windows": self.unknown_windows,
+                "last_alert": self.last_alert.model_dump(mode="json") if self.last_alert is not None else None,
+                "recent": [[r, h, asdict(v)] for r, h, v in self._recent]}
+
+    def restore_state(self, saved: dict[str, Any]) -> None:
+        """Go on from `export_state` output. Raises ValueError (and changes nothing) when it does not fit."""
+        try:
+            state, fault = saved["state"], str(saved["fault"])
+            if state not in _STATES:
+                raise ValueError(f"unknown alert state {state!r}")
+            since = None if saved["since_ns"] is None else time_ns_of(saved["since_ns"], "since_ns")
+            last_w = None if saved["last_window_ns"] is None else time_ns_of(saved["last_window_ns"], "last_window_ns")
+            windows, unknown = int(saved["windows"]), int(saved["unknown_windows"])
+            if windows < 0 or unknown < 0:
+                raise ValueError("negative window counters")
+            last_alert = None if saved["last_alert"] is None else Alert.model_validate(saved["last_alert"])
+            if last_alert is not None:
+                time_ns_of(last_alert.time_ns, "last alert time_ns")
+            recent = []
+            for r, h, v in saved["recent"]:
+                if not (r in (0, 1, 2) and h in (0, 1, 2)):
+                    raise ValueError(f"window vote {r!r}/{h!r} is not a level")
+                recent.append((int(r), int(h), WindowVerdict(
+                    fault=str(v["fault"]), confidence=float(v["confidence"]), time_ns=time_ns_of(v["time_ns"]),
+                    severity=str(v["severity"]), severity_index=float(v["severity_index"]),
+                    evidence=str(v["evidence"]))))
+        except (KeyError, TypeError, ValueError, OverflowError) as exc:  # pydantic's ValidationError is a ValueError
+            raise ValueError(f"alert state: {type(exc).__name__}: {exc}") from None
+        self.state, self.fault, self.since_ns, self.last_window_ns = state, fault, since, last_w
+        self.windows, self.unknown_windows, self.last_alert = windows, unknown, last_alert
+        self._recent.clear()
+        self._recent.extend(recent)  # the deque's maxlen keeps the newest if the policy now needs fewer
 
     def snapshot(self) -> BearingAlertState:
         return BearingAlertState(

@@ -37,9 +37,9 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
 from monitor import keys
-from monitor.alerts import Alert, AlertPolicy, iso_time
+from monitor.alerts import Alert, AlertPolicy, iso_time, time_ns_of
 from monitor.dsp.severity import iso20816_zone, measurement_band, velocity_rms
-from monitor.limits import Limit, learn_limit
+from monitor.limits import Limit, baseline_statistics, learn_limit
 from monitor.trends import TrendStore
 
 log = logging.getLogger("bearing_monitor.condition")
@@ -188,6 +188,14 @@ def diagnosis_values(body: dict[str, Any]) -> dict[str, float]:
 
 
 # ---------------------------------------------------------------------------------------------- limits
+def _origin_fields(origin: dict[str, Any]) -> dict[str, Any]:
+    """Where a limit came from, for status: ``origin`` set | learned | resumed, ``learned`` (UTC, the end
+    of the window that completed its baseline), ``baseline`` statistics, ``resumed_from`` (state file)."""
+    t = origin.get("learned_ns")
+    return {"origin": origin.get("origin", "set"), "learned": iso_time(t) if isinstance(t, int) else None,
+            "baseline": origin.get("baseline"), "resumed_from": origin.get("resumed_from")}
+
+
 class _LimitMachine:
     """ok → warning → alarm of one quantity of one bearing, the persistence rule of `monitor.alerts`."""
 
@@ -213,6 +221,31 @@ class _LimitMachine:
         old, self.state = self.state, new
         return new, old, n
 
+    def export_state(self) -> dict[str, Any]:
+        """State and recent votes, as JSON types (a value that is not finite, an absent line, as null)."""
+        return {"state": self.state,
+                "recent": [[r, c, {**info, "value": info["value"] if math.isfinite(info["value"]) else None}]
+                           for r, c, info in self.recent]}
+
+    def restore_state(self, saved: dict[str, Any]) -> None:
+        """Go on from `export_state` output; ValueError (nothing changed) when it does not fit."""
+        try:
+            state = saved["state"]
+            if state not in _STATES:
+                raise ValueError(f"unknown limit state {state!r}")
+            recent = []
+            for r, c, info in saved["recent"]:
+                if not (r in (0, 1, 2) and c in (0, 1, 2)):
+                    raise ValueError(f"window vote {r!r}/{c!r} is not a level")
+                v = info["value"]
+                recent.append((int(r), int(c), {"value": -math.inf if v is None else float(v),
+                                                "state": str(info["state"])}))
+        except (KeyError, TypeError, ValueError, OverflowError) as exc:
+            raise ValueError(f"limit state: {type(exc).__name__}: {exc}") from None
+        self.state = state
+        self.recent.clear()
+        self.recent.extend(recent)
+
 
 def _levels(value: float, lim: Limit, hysteresis: float) -> tuple[int, int]:
     """(raise level, clear level) of a value: clear thresholds lowered by hysteresis·|threshold|."""
@@ -230,12 +263,17 @@ class _BearingCondition:
         # Limits in force per (state, quantity): set ones now, learned ones once their baseline is complete.
         self.limits: dict[tuple[str, str], Limit] = {}
         self.baselines: dict[tuple[str, str], list[float]] = {}
+        # Where each limit in force came from, for status: {"origin": "set" | "learned" | "resumed", and for
+        # learned ones "learned_ns" (end of the window that completed the baseline), "baseline" (its
+        # `baseline_statistics`) and, once resumed, "resumed_from" (state file and when it was written)}.
+        self.origin: dict[tuple[str, str], dict[str, Any]] = {}
         for s in self.states:
             for q, spec in s.limits.items():
                 if spec.learn:
                     self.baselines[(s.name, q)] = []
                 else:
                     self.limits[(s.name, q)] = Limit(spec.warning, spec.alarm, source="config")
+                    self.origin[(s.name, q)] = {"origin": "set"}
         self.machines: dict[str, _LimitMachine] = {}
         self.last_state: str | None = None
 
@@ -294,7 +332,9 @@ class ConditionMonitor:
                     if len(base) >= spec.baseline_windows:
                         lim = bc.limits[k] = learn_limit(base, k_warning=spec.k_warning, k_alarm=spec.k_alarm,
                                                          min_points=spec.baseline_windows)
-                        learned.append(self._learned(b, state.name, q, lim, base, spec, time_ns))
+                        bc.origin[k] = {"origin": "learned", "learned_ns": int(time_ns),
+                                        "baseline": baseline_statistics(base)}
+                        learned.append(self._learned(b, state.name, q, lim, bc.origin[k]["baseline"], spec, time_ns))
                         bc.baselines[k] = []
                 levels[q] = "learning"
                 continue
@@ -334,10 +374,10 @@ class ConditionMonitor:
                      severity_index=0.0, confidence=1.0, state=new, previous_state=old, time=iso_time(time_ns),
                      time_ns=time_ns, windows=n, evidence=evidence, reason=reason)
 
-    def _learned(self, b, state_name: str, q: str, lim: Limit, base: list[float], spec: LimitSpec, time_ns: int) -> dict:
+    def _learned(self, b, state_name: str, q: str, lim: Limit, stats: dict, spec: LimitSpec, time_ns: int) -> dict:
         msg = {"bearing": b.id, "machine": b.machine, "site": self.site, "operating_state": state_name,
                "quantity": q, "warning": lim.warning, "alarm": lim.alarm, "source": lim.source,
-               "baseline_windows": len(base), "baseline_median": float(np.median(base)),
+               "baseline_windows": stats["windows"], "baseline_median": stats["median"], "baseline": stats,
                "k_warning": spec.k_warning, "k_alarm": spec.k_alarm, "time": iso_time(time_ns), "time_ns": time_ns}
         log.info("%s/%s: %s limits learned in operating state %s: warning %.4g, alarm %.4g (%s)",
                  b.machine, b.id, q, state_name, lim.warning, lim.alarm, lim.source)
@@ -354,12 +394,77 @@ class ConditionMonitor:
             if not bc.states:
                 continue
             out[path] = {
-                "limits": {f"{s}/{q}": {"warning": lim.warning, "alarm": lim.alarm, "source": lim.source}
+                "limits": {f"{s}/{q}": {"warning": lim.warning, "alarm": lim.alarm, "source": lim.source,
+                                        **_origin_fields(bc.origin.get((s, q), {}))}
                            for (s, q), lim in bc.limits.items()},
                 "learning": {f"{s}/{q}": len(v) for (s, q), v in bc.baselines.items() if (s, q) not in bc.limits},
                 "states": {q: m.state for q, m in bc.machines.items()},
             }
         return out
+
+    # ------------------------------------------------------------------ kept across restarts
+    def export_bearing(self, bearing_path: str) -> dict[str, Any]:
+        """A bearing's learned limits (with their baselines and when they were learned), baselines still
+        being learned, limit state machines and trend, as JSON types (`monitor.statefile`)."""
+        with self._lock:
+            bc = self.bearings[bearing_path]
+            learned = {f"{s}/{q}": {"warning": lim.warning, "alarm": lim.alarm, "source": lim.source,
+                                    "learned_ns": bc.origin[(s, q)].get("learned_ns"),
+                                    "baseline": bc.origin[(s, q)].get("baseline")}
+                       for (s, q), lim in bc.limits.items() if bc.origin.get((s, q), {}).get("origin") != "set"}
+            return {"limits": learned,
+                    "learning": {f"{s}/{q}": list(v) for (s, q), v in bc.baselines.items() if v and (s, q) not in bc.limits},
+                    "machines": {q: m.export_state() for q, m in bc.machines.items()},
+                    "trend": self.trends.export(bearing_path)}
+
+    def restore_bearing(self, bearing_path: str, saved: dict[str, Any], *, limits: set[str], machines: set[str],
+                        trend: bool, resumed_from: dict[str, Any]) -> list[str]:
+        """Take back the parts of `export_bearing` output that still fit the configuration: the learned
+        limits and baselines named in ``limits`` ("state/quantity"), the limit state machines of the
+        quantities in ``machines``, the trend if ``trend``. Returns what was resumed, for the log; raises
+        ValueError (nothing changed) when a part is malformed."""
+        with self._lock:
+            bc = self.bearings[bearing_path]
+            new_limits, new_origin, new_base, new_machines = {}, {}, {}, {}
+            try:
+                for name, d in (saved.get("limits") or {}).items():
+                    if name in limits:
+                        s, q = name.split("/")
+                        new_limits[(s, q)] = Limit(float(d["warning"]), float(d["alarm"]), source=str(d["source"]))
+                        learned = d.get("learned_ns")
+                        base = d.get("baseline")
+                        new_origin[(s, q)] = {
+                            "origin": "resumed", "resumed_from": resumed_from,
+                            "learned_ns": None if learned is None else time_ns_of(learned, "learned_ns"),
+                            "baseline": None if base is None else {
+                                str(k): int(v) if k == "windows" else float(v) for k, v in base.items()}}
+                for name, values in (saved.get("learning") or {}).items():
+                    if name in limits:
+                        s, q = name.split("/")
+                        new_base[(s, q)] = [float(v) for v in values]
+                for q, d in (saved.get("machines") or {}).items():
+                    if q in machines:
+                        m = _LimitMachine(self.policy)
+                        m.restore_state(d)
+                        new_machines[q] = m
+            except (KeyError, TypeError, ValueError, AttributeError, OverflowError) as exc:  # InputError: a ValueError
+                raise ValueError(f"limits: {type(exc).__name__}: {exc}") from None
+            if trend and saved.get("trend"):
+                self.trends.restore(bearing_path, saved["trend"])  # raises before anything else changed
+            for k, lim in new_limits.items():
+                if k in bc.baselines:  # still a learned limit of this configuration
+                    bc.limits[k], bc.origin[k] = lim, new_origin[k]
+            for k, values in new_base.items():
+                if k in bc.baselines and k not in bc.limits:
+                    bc.baselines[k] = values
+            bc.machines.update(new_machines)
+            done = [f"limit {s}/{q}" for s, q in new_limits] + [f"{len(v)} baseline windows of {s}/{q}"
+                                                              for (s, q), v in new_base.items()]
+            if new_machines:
+                done.append("limit states " + ", ".join(f"{q} {m.state}" for q, m in new_machines.items()))
+            if trend and saved.get("trend"):
+                done.append(f"trend of {len(saved['trend'])} windows")
+            return done
 
     def trend(self, bearing_path: str) -> dict[str, Any]:
         """What ``.../trend`` answers: each quantity's recent series and its growth (`TrendStore.growth`)."""

@@ -35,6 +35,9 @@ Example (the full schema is the models below)::
 
     [alerting]
     raise_windows = 3
+
+    [state]                               # learned limits, alert states, trends kept across restarts
+    directory = "/var/lib/bearing-monitor"  # default: recording.directory
 """
 from __future__ import annotations
 
@@ -235,6 +238,17 @@ class LivePageSection(_Model):
     refresh_s: float = Field(2.0, ge=0.2, le=3600, description="how often the page asks for a new snapshot")
 
 
+class StateSection(_Model):
+    """What the daemon keeps across restarts (`monitor.statefile`): learned limits, alert states, trends."""
+
+    enabled: bool = Field(True, description="keep the daemon's state in a file and resume it at start-up")
+    directory: str | None = Field(None, description="where the state file goes (default: recording.directory; "
+                                  "with recording off and no directory, nothing is kept)")
+    save_interval_s: float = Field(60.0, ge=1, le=3600, description="how often the state is written when only "
+                                   "the trends changed (~270 kB per bearing with a full trend); an alert or a "
+                                   "newly learned limit is written at once, and everything at a clean stop")
+
+
 class GatewayConfig(BaseSettings):
     """The whole configuration of one gateway daemon."""
 
@@ -250,6 +264,7 @@ class GatewayConfig(BaseSettings):
     limits: LimitsSection = Field(default_factory=LimitsSection)
     logging: LoggingSection = Field(default_factory=LoggingSection)
     live: LivePageSection = Field(default_factory=LivePageSection)
+    state: StateSection = Field(default_factory=StateSection)
 
     @classmethod
     def settings_customise_sources(cls, settings_cls, init_settings: PydanticBaseSettingsSource,

@@ -11,6 +11,9 @@ Threads and queues (issue 6: ingest never waits for analysis):
   ``.../diagnosis`` and recorded → the bearing's alert state machine → `Alert` published on ``.../alert``.
 * zenoh services on the publishing session: ``.../status`` and ``.../alerts`` queryables, ``.../alive``
   liveliness token.
+* **state-saver** (one thread, with a state file): writes the learned limits, alert states and trends
+  (`monitor.statefile`) within 0.25 s of an alert or a learned limit, every ``state.save_interval_s``
+  otherwise, and `stop` writes the last one; start-up resumes what still fits the configuration.
 
 Failures: start-up validates everything (config, recorder directory) and fails fast; at run time a
 transport that fails to open or dies is retried with exponential back-off (0.5 s → 30 s), the daemon
@@ -50,6 +53,8 @@ _STOP = object()
 #: How long `Daemon.stop` waits for each thread once nothing can block it any more (sessions closed,
 #: analysis processes ended): what is left of the window or message it holds.
 _JOIN_AFTER_CLOSE_S = 10.0
+#: How soon an alert or a newly learned limit reaches the state file (monitor.statefile).
+_STATE_POLL_S = 0.25
 
 
 def default_analyse(samples, fs, geometry, shaft_hz, *, provenance=None):
@@ -258,6 +263,14 @@ class Daemon:
         for b in config.bearings:
             self.engine.machine(keys.bearing_prefix(self.site, b.machine, b.id), bearing=b.id, machine=b.machine,
                                 site=self.site)
+        # Kept across restarts (monitor.statefile): the file, and what is owed to it. "urgent": an alert or a
+        # learned limit not yet written (written within _STATE_POLL_S); "dirty": trends only (written every
+        # state.save_interval_s).
+        self.state_file = None
+        self._state = {"path": None, "resumed_from": None, "resumed": [], "saves": 0, "last_saved": None,
+                       "bytes": 0, "write_errors": 0, "last_error": ""}
+        self._state_dirty = self._state_urgent = self._state_failing = False
+        self._state_lock = threading.Lock()
 
     # ------------------------------------------------------------------ lifecycle
     def start(self) -> "Daemon":
@@ -277,6 +290,12 @@ class Daemon:
                 raise InputError(f"recording.directory {r.directory!r}: {exc.strerror or exc}") from None
             for path in self.recorder.stats.salvaged:
                 log.warning("salvaged an interrupted recording: %s", path)
+        try:
+            self._open_state()  # fail fast too: a state file another daemon uses
+        except BaseException:
+            if self.recorder is not None:
+                self.recorder.close()
+            raise
         # Two threads per analysis process: while one publishes a result, the process already works on the
         # window the other thread handed it (one thread per process left it idle for every emit).
         workers = max(cfg.limits.analysis_workers, 2 * cfg.limits.analysis_processes)
@@ -294,6 +313,8 @@ class Daemon:
                 importlib.import_module("monitor.diagnosis")
         elif self.analyse is default_analyse:
             _warm_worker(self._warm_specs())  # the models load now, not on the first window
+        if self.state_file is not None:
+            self._threads.append(threading.Thread(target=self._state_loop, name="state-saver", daemon=True))
         self._threads.append(threading.Thread(target=self._ingest_loop, name="ingest", daemon=True))
         for i in range(workers):  # thread i calls the analysis processes through slot i of the pool
             self._threads.append(threading.Thread(target=self._analysis_loop, args=(i,), name=f"analysis-{i}",
@@ -379,6 +400,9 @@ class Daemon:
                 log.error("thread %s did not stop %.0f s after its transports and analysis processes "
                           "closed", t.name, _JOIN_AFTER_CLOSE_S)
         self._close_transports()  # one the ingest thread opened while stopping
+        if self.state_file is not None:
+            self._save_state()  # every window's result is in by now
+            self.state_file.release()
         if self.recorder is not None:
             self.recorder.close()
 
@@ -391,6 +415,65 @@ class Daemon:
         if self.transport is not None:
             self.transport.shutdown()
             self.transport = None
+
+    # ------------------------------------------------------------------ state kept across restarts
+    def _open_state(self) -> None:
+        """Lock the state file and resume what still fits the configuration (fail fast if it is in use)."""
+        from monitor import statefile
+
+        path = statefile.state_path(self.config)
+        if path is None:
+            return
+        sf = statefile.StateFile(path)
+        sf.acquire()
+        try:
+            doc = sf.read(self.site, self.config.gateway.id)
+            if doc is not None:
+                r = statefile.restore(self.config, self.engine, self.conditions, self.recent_alerts, doc, path)
+                self._state.update(resumed_from=r["written"], resumed=r["resumed"])
+        except BaseException:
+            sf.release()
+            raise
+        self.state_file = sf
+        self._state["path"] = str(path)
+
+    def _state_changed(self, urgent: bool) -> None:
+        self._state_dirty = True
+        if urgent:
+            self._state_urgent = True
+
+    def _state_loop(self) -> None:
+        interval = self.config.state.save_interval_s
+        last = time.monotonic()
+        while not self._stop.wait(_STATE_POLL_S):
+            if self._state_urgent or (self._state_dirty and time.monotonic() - last >= interval):
+                self._save_state()
+                last = time.monotonic()
+
+    def _save_state(self) -> None:
+        """Write the state file now; a failure (full disk) is counted, logged on transitions and retried
+        after ``state.save_interval_s`` (or at stop): the daemon goes on."""
+        from monitor import statefile
+
+        with self._state_lock:  # the saver thread and stop() never write at once
+            with self._order_lock:  # no window result half-applied: alert state and limits agree
+                self._state_dirty = self._state_urgent = False
+                doc = statefile.capture(self.config, self.engine, self.conditions, self.recent_alerts,
+                                        now_ns=time.time_ns())
+            try:
+                n = self.state_file.write(doc)
+            except (OSError, ValueError, TypeError) as exc:
+                self._state_dirty = True  # tried again at the next interval (or change)
+                self._state["write_errors"] += 1
+                self._state["last_error"] = f"{type(exc).__name__}: {exc}"
+                if not self._state_failing:  # logged on the transition, not on every attempt
+                    log.error("cannot write the state file %s: %s (retrying)", self.state_file.path, exc)
+                self._state_failing = True
+                return
+            if self._state_failing:
+                log.warning("state file %s written again", self.state_file.path)
+            self._state_failing = False
+            self._state.update(saves=self._state["saves"] + 1, last_saved=doc["written"], bytes=n)
 
     # ------------------------------------------------------------------ transports
     def _open_transports(self) -> None:
@@ -759,6 +842,9 @@ class Daemon:
             self.counters["alerts"] += 1
             self.counters["limit_alerts"] += 1
             self._publish_alert(a)
+        # A change of alert state or a new limit is written at once: a crash must not lose it (a restart
+        # would raise the alarm again, or learn the baseline again from a bearing already degrading).
+        self._state_changed(urgent=alert is not None or bool(learned) or bool(limit_alerts))
 
     def _condition(self, w: Window, d: Any, body: dict, bearing_path: str) -> tuple[dict, list[Alert], list[dict]]:
         """New keys of the diagnosis message (speed, overall/velocity RMS, ISO zone, fault probability, SNRs,
@@ -853,6 +939,7 @@ class Daemon:
             "alerts": [s.model_dump(mode="json", exclude={"last_alert"}) for s in self.engine.snapshot()],
             "operating_limits": self.conditions.snapshot(),
             "recording": rec or {"enabled": False}, "last_error": self.last_error,
+            "state_file": dict(self._state) if self.state_file is not None else {"enabled": False},
         }
 
     def snapshot(self) -> dict[str, Any]:

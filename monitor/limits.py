@@ -59,18 +59,30 @@ class OperatingState:
         return True
 
 
-def learn_limit(baseline: Iterable[float], *, k_warning: float = 3.0, k_alarm: float = 6.0, min_points: int = 20) -> Limit:
-    """Limits from a baseline period of healthy values (robust median + k·σ, σ = 1.4826·MAD).
+def baseline_statistics(baseline: Iterable[float]) -> dict[str, float | int]:
+    """What a learned limit is learned from: ``windows`` (the finite values), ``median``, ``sigma`` (the σ
+    of `learn_limit`), ``sigma_mad`` (1.4826·MAD, before the floor), ``min`` and ``max``, in the
+    quantity's units.
 
-    A floor of 5 % of the median on σ keeps limits meaningful for a very steady baseline (a σ of
-    nearly zero would alarm on the first change of the last digit).
+    σ is 1.4826·MAD floored at 5 % of the median: the floor keeps limits meaningful for a very steady
+    baseline (a σ of nearly zero would alarm on the first change of the last digit).
     """
     x = np.asarray([v for v in baseline if math.isfinite(v)], dtype=float)
-    if x.size < min_points:
-        raise InputError(f"a learned limit needs at least {min_points} baseline values, got {x.size}")
+    if x.size == 0:
+        return {"windows": 0}
     med = float(np.median(x))
-    sigma = max(1.4826 * float(np.median(np.abs(x - med))), 0.05 * abs(med), 1e-12)
-    return Limit(med + k_warning * sigma, med + k_alarm * sigma, source=f"learned from {x.size} baseline values")
+    mad_sigma = 1.4826 * float(np.median(np.abs(x - med)))
+    return {"windows": int(x.size), "median": med, "sigma": max(mad_sigma, 0.05 * abs(med), 1e-12),
+            "sigma_mad": mad_sigma, "min": float(x.min()), "max": float(x.max())}
+
+
+def learn_limit(baseline: Iterable[float], *, k_warning: float = 3.0, k_alarm: float = 6.0, min_points: int = 20) -> Limit:
+    """Limits from a baseline period of healthy values: median + k·σ (`baseline_statistics`)."""
+    stats = baseline_statistics(baseline)
+    if stats["windows"] < min_points:
+        raise InputError(f"a learned limit needs at least {min_points} baseline values, got {stats['windows']}")
+    med, sigma = stats["median"], stats["sigma"]
+    return Limit(med + k_warning * sigma, med + k_alarm * sigma, source=f"learned from {stats['windows']} baseline values")
 
 
 @dataclass

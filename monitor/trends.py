@@ -50,6 +50,25 @@ class TrendStore:
     def bearings(self) -> list[str]:
         return sorted(self._series)
 
+    def export(self, bearing: str) -> list[tuple[int, dict[str, float]]]:
+        """A bearing's points ``(t_ns, {name: value})``, oldest first, for the daemon's state file (JSON
+        writes them as ``[t_ns, {...}]``). A shallow copy: a point's dict is never changed once added, so
+        this is cheap enough to take under the daemon's result lock (~1 ms for 16 bearings x 1000 points)."""
+        return list(self._series.get(bearing, ()))
+
+    def restore(self, bearing: str, points: list) -> None:
+        """Put back `export` output in place of the bearing's points (at start-up, before any new one); the
+        newest ``max_points`` are kept. Raises ValueError (and changes nothing) on anything else."""
+        try:
+            pts = [(int(t), {str(k): float(x) for k, x in v.items()}) for t, v in points]
+        except (TypeError, ValueError, AttributeError, OverflowError) as exc:
+            raise ValueError(f"trend: {type(exc).__name__}: {exc}") from None
+        if any(not 0 <= t < 2**63 for t, _ in pts):  # series() makes int64 arrays of them
+            raise ValueError("trend: a time that is not ns since the epoch")
+        if any(b[0] < a[0] for a, b in zip(pts, pts[1:])):
+            raise ValueError("trend: times go backwards")
+        self._series[bearing] = deque(pts, maxlen=self.max_points)
+
     def series(self, bearing: str, quantity: str, since_ns: int | None = None) -> tuple[np.ndarray, np.ndarray]:
         """Times (ns) and values of one quantity; points without it are skipped."""
         pts = [(t, v[quantity]) for t, v in self._series.get(bearing, ()) if quantity in v and (since_ns is None or t >= since_ns)]

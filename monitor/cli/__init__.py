@@ -28,6 +28,7 @@ COMMAND_MODULES = [
     "monitor.cli.rig",
     "monitor.cli.alerts",
     "monitor.cli.status",
+    "monitor.cli.state",
     "monitor.cli.replay",
     "monitor.cli.router",
     "monitor.cli.bench",

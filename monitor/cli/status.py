@@ -41,4 +41,32 @@ def run(args: argparse.Namespace) -> int:
                 for a in s.get("alerts", [])]
         if rows:
             print(table(rows, ["bearing", "state", "fault", "since", "windows"]))
+        rows = [(path.split("/", 2)[-1], name, lim["warning"], lim["alarm"], limit_origin(lim))
+                for path, bearing in (s.get("operating_limits") or {}).items()
+                for name, lim in bearing.get("limits", {}).items()]
+        rows += [(path.split("/", 2)[-1], name, "-", "-", f"learning: {n} baseline windows so far")
+                 for path, bearing in (s.get("operating_limits") or {}).items()
+                 for name, n in bearing.get("learning", {}).items()]
+        if rows:
+            print(table(rows, ["bearing", "state/quantity", "warning", "alarm", "limit from"]))
+        st = s.get("state_file") or {}
+        if st.get("path"):
+            print(f"state kept in {st['path']}" + (f", resumed from its copy of {st['resumed_from']}"
+                                                   if st.get("resumed_from") else "") +
+                  f"; last written {st.get('last_saved') or 'not yet'}")
     return 0
+
+
+def limit_origin(lim: dict) -> str:
+    """Where a limit in force came from: set in the config, learned now, or resumed (and when learned)."""
+    origin = lim.get("origin", "set")
+    if origin == "set":
+        return "set in the configuration"
+    base = lim.get("baseline") or {}
+    learned = f"learned {lim.get('learned') or '?'} from {base.get('windows', '?')} windows"
+    if isinstance(base.get("median"), (int, float)) and isinstance(base.get("sigma"), (int, float)):
+        learned += f" (median {base['median']:.4g}, sigma {base['sigma']:.4g})"
+    if origin == "resumed":
+        written = (lim.get("resumed_from") or {}).get("written") or "?"
+        return f"resumed at start-up (state of {written}): {learned}"
+    return learned

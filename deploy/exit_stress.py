@@ -57,33 +57,16 @@ def ep(port: int) -> str:
 
 def gateway_toml(tmp: Path, name: str, port: int, extra: bool = False) -> Path:
     """A gateway of two rig bearings (and ``extra``, the channel the rotating ``rig`` runs feed)."""
-    text = f"""
-[gateway]
-site = "{SITE}"
-id = "{name}"
-[transport]
-kind = "zenoh"
-[transport.zenoh]
-mode = "peer"
-listen = ["{ep(port)}"]
-[windows]
-length_s = 1.0
-overlap = 0.5
-[recording]
-directory = "{tmp / name}"
-"""
-    for b in ("spalled", "healthy") + (("extra",) if extra else ()):
-        text += f"""
-[[bearings]]
-id = "{b}"
-machine = "rig"
-geometry = "kankar2011"
-axes = ["x"]
-fs_hz = 25600
-speed = {{ source = "fixed", rpm = {1800 if b == "extra" else 5000} }}
-"""
+    from monitor.config import config_toml
+
+    bearings = [{"id": b, "machine": "rig", "geometry": "kankar2011", "axes": ["x"], "fs_hz": 25600,
+                 "speed": {"source": "fixed", "rpm": 1800 if b == "extra" else 5000}}
+                for b in ("spalled", "healthy") + (("extra",) if extra else ())]
     p = tmp / f"{name}.toml"
-    p.write_text(text)
+    p.write_text(config_toml({"gateway": {"site": SITE, "id": name},
+                              "transport": {"kind": "zenoh", "zenoh": {"mode": "peer", "listen": [ep(port)]}},
+                              "bearings": bearings, "windows": {"length_s": 1.0, "overlap": 0.5},
+                              "recording": {"directory": str(tmp / name)}}))
     return p
 
 

@@ -334,6 +334,34 @@ class GatewayConfig(BaseSettings):
                 "windows": self.windows.model_dump(mode="json"), "alerting": self.alerting.model_dump(mode="json")}
 
 
+def config_toml(data: dict[str, Any]) -> str:
+    """The TOML text of a configuration as a dict (what `load_config` reads back the same): a table per
+    section, ``[[bearings]]`` per bearing, nested tables and lists inline; None values are left out (TOML
+    has no null). For scripts and tests that start ``bearing-monitor run --config``."""
+    import json
+
+    def value(v: Any) -> str:
+        if isinstance(v, bool):
+            return "true" if v else "false"
+        if isinstance(v, str):
+            return json.dumps(v)  # a JSON string is a TOML basic string
+        if isinstance(v, float) and not math.isfinite(v):
+            return "nan" if math.isnan(v) else ("inf" if v > 0 else "-inf")
+        if isinstance(v, dict):
+            return "{ " + ", ".join(f"{k} = {value(x)}" for k, x in v.items() if x is not None) + " }"
+        if isinstance(v, (list, tuple)):
+            return "[" + ", ".join(value(x) for x in v) + "]"
+        return repr(v)
+
+    out = []
+    for section, body in data.items():
+        tables = body if isinstance(body, list) else [body]
+        for t in tables:
+            out.append(f"[[{section}]]" if isinstance(body, list) else f"[{section}]")
+            out += [f"{k} = {value(v)}" for k, v in t.items() if v is not None]
+    return "\n".join(out) + "\n"
+
+
 def format_errors(source: str, exc: ValidationError) -> str:
     """One line per problem: ``<source>: <dotted.key>: <message> (got <value>)``."""
     lines = []

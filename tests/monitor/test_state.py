@@ -16,7 +16,7 @@ from pathlib import Path
 
 import pytest
 
-from monitor.config import load_config
+from monitor.config import config_toml, load_config
 from monitor.daemon import Daemon
 from monitor.rigsource import load_rig_config, publish_rig
 from monitor.statefile import FORMAT, StateFile
@@ -236,7 +236,8 @@ def test_state_reset_forgets_a_bearing_and_refuses_while_the_daemon_runs(first, 
     rec = copy_state(first, tmp_path)
     toml = tmp_path / "gateway.toml"
     data = config_data(rec, "state-reset")
-    toml.write_text(_toml(data))
+    toml.write_text(config_toml(data))
+    assert load_config(toml, environ={}) == config(rec, "state-reset")  # the TOML says what the dict says
 
     d = Daemon(config(rec, "state-reset")).start()  # holds the state file's lock
     try:
@@ -338,28 +339,3 @@ def test_any_damage_inside_a_state_file_is_logged_never_raised(first, tmp_path):
                 raise AssertionError(f"{'/'.join(map(str, path))} = {value!r}: {type(exc).__name__}: {exc}") from exc
             tried += 1
     assert tried == len(paths) * len(_AWKWARD)
-
-
-def _toml(data: dict) -> str:
-    """The test's config as TOML (flat enough for this writer: tables, arrays of tables, inline tables)."""
-    def value(v):
-        if isinstance(v, bool):
-            return "true" if v else "false"
-        if isinstance(v, str):
-            return json.dumps(v)
-        if isinstance(v, dict):
-            return "{ " + ", ".join(f"{k} = {value(x)}" for k, x in v.items()) + " }"
-        if isinstance(v, list):
-            return "[" + ", ".join(value(x) for x in v) + "]"
-        return repr(v)
-
-    out = []
-    for section, body in data.items():
-        if section == "bearings":
-            for b in body:
-                out.append("[[bearings]]")
-                out += [f"{k} = {value(v)}" for k, v in b.items()]
-            continue
-        out.append(f"[{section}]")
-        out += [f"{k} = {value(v)}" for k, v in body.items()]
-    return "\n".join(out) + "\n"

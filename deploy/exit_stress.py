@@ -24,7 +24,7 @@ Every process must exit 0. Exit status 1 if any aborted (SIGABRT, or "exception 
 stderr) or failed otherwise; the report (JSON) goes to the work directory it prints.
 
     make exit-stress                        # 20 rounds: 40 replay --publish exits, 83 exits in all
-                                            # (8.5 min on the 2-core machine, 12-13 min when shared at load ~8)
+                                            # (4.3 min on the 2-core machine, 12-13 min when shared at load ~8)
     make exit-stress EXIT_STRESS_ROUNDS=40
 """
 from __future__ import annotations

@@ -35,6 +35,9 @@ Example (the full schema is the models below)::
 
     [alerting]
     raise_windows = 3
+
+    [state]                               # learned limits, alert states, trends kept across restarts
+    directory = "/var/lib/bearing-monitor"  # default: recording.directory
 """
 from __future__ import annotations
 
@@ -235,6 +238,17 @@ class LivePageSection(_Model):
     refresh_s: float = Field(2.0, ge=0.2, le=3600, description="how often the page asks for a new snapshot")
 
 
+class StateSection(_Model):
+    """What the daemon keeps across restarts (`monitor.statefile`): learned limits, alert states, trends."""
+
+    enabled: bool = Field(True, description="keep the daemon's state in a file and resume it at start-up")
+    directory: str | None = Field(None, description="where the state file goes (default: recording.directory; "
+                                  "with recording off and no directory, nothing is kept)")
+    save_interval_s: float = Field(60.0, ge=1, le=3600, description="how often the state is written when only "
+                                   "the trends changed (~270 kB per bearing with a full trend); an alert or a "
+                                   "newly learned limit is written at once, and everything at a clean stop")
+
+
 class GatewayConfig(BaseSettings):
     """The whole configuration of one gateway daemon."""
 
@@ -250,6 +264,7 @@ class GatewayConfig(BaseSettings):
     limits: LimitsSection = Field(default_factory=LimitsSection)
     logging: LoggingSection = Field(default_factory=LoggingSection)
     live: LivePageSection = Field(default_factory=LivePageSection)
+    state: StateSection = Field(default_factory=StateSection)
 
     @classmethod
     def settings_customise_sources(cls, settings_cls, init_settings: PydanticBaseSettingsSource,
@@ -317,6 +332,34 @@ class GatewayConfig(BaseSettings):
             })
         return {"bearings": out, "gateway": self.gateway.model_dump(mode="json"),
                 "windows": self.windows.model_dump(mode="json"), "alerting": self.alerting.model_dump(mode="json")}
+
+
+def config_toml(data: dict[str, Any]) -> str:
+    """The TOML text of a configuration as a dict (what `load_config` reads back the same): a table per
+    section, ``[[bearings]]`` per bearing, nested tables and lists inline; None values are left out (TOML
+    has no null). For scripts and tests that start ``bearing-monitor run --config``."""
+    import json
+
+    def value(v: Any) -> str:
+        if isinstance(v, bool):
+            return "true" if v else "false"
+        if isinstance(v, str):
+            return json.dumps(v)  # a JSON string is a TOML basic string
+        if isinstance(v, float) and not math.isfinite(v):
+            return "nan" if math.isnan(v) else ("inf" if v > 0 else "-inf")
+        if isinstance(v, dict):
+            return "{ " + ", ".join(f"{k} = {value(x)}" for k, x in v.items() if x is not None) + " }"
+        if isinstance(v, (list, tuple)):
+            return "[" + ", ".join(value(x) for x in v) + "]"
+        return repr(v)
+
+    out = []
+    for section, body in data.items():
+        tables = body if isinstance(body, list) else [body]
+        for t in tables:
+            out.append(f"[[{section}]]" if isinstance(body, list) else f"[{section}]")
+            out += [f"{k} = {value(v)}" for k, v in t.items() if v is not None]
+    return "\n".join(out) + "\n"
 
 
 def format_errors(source: str, exc: ValidationError) -> str:

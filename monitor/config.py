@@ -53,7 +53,7 @@ from pydantic_settings import BaseSettings, PydanticBaseSettingsSource, Settings
 
 from monitor import keys
 from monitor.alerts import AlertPolicy
-from monitor.condition import Iso20816Spec, OperatingStateSpec, check_operating_states
+from monitor.condition.condition import Iso20816Spec, OperatingStateSpec, check_operating_states
 from simulator.errors import InputError
 
 ENV_PREFIX = "BEARING_MONITOR_"
@@ -119,7 +119,7 @@ class BearingSection(_Model):
     units: Literal["m/s^2", "g"] = "m/s^2"
     speed: SpeedSource
     can_ids: dict[str, int] = Field(default_factory=dict, description="axis -> CAN data id (CAN transport)")
-    # Operating states (speed bands) with alarm limits, and the ISO 20816-3 class (monitor.condition).
+    # Operating states (speed bands) with alarm limits, and the ISO 20816-3 class (monitor.condition.condition).
     operating_states: list[OperatingStateSpec] = Field(default_factory=list, description="none: no limit alerts")
     iso20816: Iso20816Spec | None = Field(None, description="machine group and support: ISO zone A-D per window")
 

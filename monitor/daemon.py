@@ -40,7 +40,7 @@ import numpy as np
 
 from monitor import keys, wire
 from monitor.alerts import Alert, AlertEngine, iso_time, verdict_from_diagnosis
-from monitor.condition import ConditionMonitor, diagnosis_values, measure
+from monitor.condition.condition import ConditionMonitor, diagnosis_values, measure
 from monitor.config import BearingSection, GatewayConfig
 from monitor.sensorhealth import SensorHealth
 from monitor.transports import Transport, TransportError, make_transport
@@ -70,7 +70,7 @@ def default_analyse(samples, fs, geometry, shaft_hz, *, provenance=None):
 
 
 def _analyse_and_measure(analyse: Analyse, samples, fs, geometry, shaft_hz, provenance, units, iso):
-    """One window's diagnosis and its sample-based condition values (`monitor.condition.measure`), in
+    """One window's diagnosis and its sample-based condition values (`monitor.condition.condition.measure`), in
     whichever process runs the analysis: the velocity spectrum then costs the daemon's own process (ingest,
     recording, publishing share its GIL) nothing either. The default analysis shares the window's FFT
     with the measurement (`monitor.pipeline.analyse_and_measure`)."""
@@ -182,7 +182,7 @@ class Window:
     order_key: str = ""  # the channel's key (live), or one key for all windows (replay: the in-thread order)
     enqueued: float = field(default_factory=time.monotonic)
     speed: dict | None = None     # the speed source's reading for this window (published with the diagnosis)
-    measures: dict | None = None  # monitor.condition.measure: overall RMS, ISO velocity and zone
+    measures: dict | None = None  # monitor.condition.condition.measure: overall RMS, ISO velocity and zone
 
     @property
     def t_end_ns(self) -> int:
@@ -245,7 +245,7 @@ class Daemon:
                          "transport_failures": 0, "transport_disconnects": 0, "ingest_errors": 0,
                          "recording_errors": 0, "sensor_faults": 0, "speed_fallbacks": 0, "limit_alerts": 0,
                          "worker_restarts": 0}
-        # Operating states, limits, ISO zone and trends of each bearing (monitor.condition).
+        # Operating states, limits, ISO zone and trends of each bearing (monitor.condition.condition).
         self.conditions = ConditionMonitor(self.site, config.bearings, config.alerting)
         self._speed_warned: set[str] = set()
         self.sensors = SensorHealth(self.site, {k: (b.machine, b.id) for k, b in self.by_key.items()}, config.alerting)

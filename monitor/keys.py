@@ -59,7 +59,7 @@ def alert_key(site: str, machine: str, bearing: str) -> str:
 
 
 def trend_key(site: str, machine: str, bearing: str) -> str:
-    """Queryable answering the bearing's recent trend (monitor.condition)."""
+    """Queryable answering the bearing's recent trend (monitor.condition.condition)."""
     return bearing_prefix(site, machine, bearing) + "/trend"
 
 

@@ -2,7 +2,7 @@
 
 One window of one channel → the fused `Diagnosis` of DESIGN.md: envelope matching, the response-surface
 residuals and the classifiers (`monitor.fusion`). The daemon's workers call `analyse_and_measure`: the
-same diagnosis and the window's condition values (`monitor.condition.measure`) from one FFT of it. The
+same diagnosis and the window's condition values (`monitor.condition.condition.measure`) from one FFT of it. The
 shipped model artifacts are loaded once per process (the daemon's worker processes each load them on
 their first window, or at warm-up) and never per window: loading the classifier artifact costs ~0.2 s,
 analysing a window a few ms.
@@ -50,10 +50,10 @@ def _config(speed_search: float) -> DiagnosisConfig:
 
 def analyse_and_measure(samples: np.ndarray, fs: float, geometry, shaft_hz: float, *, units: str = "m/s^2",
                         iso=None, provenance: dict[str, Any] | None = None, speed_search: float | None = None):
-    """``(analyse_window(...), monitor.condition.measure(...))`` of one window, sharing its rfft: the
+    """``(analyse_window(...), monitor.condition.condition.measure(...))`` of one window, sharing its rfft: the
     velocity r.m.s. needs the same transform the diagnosis starts with (0.13 ms at 25.6 kHz, 0.3 ms at
     51.2 kHz). The values are those of the two calls made apart (tested)."""
-    from monitor.condition import measure
+    from monitor.condition.condition import measure
 
     x = np.asarray(samples, dtype=float)
     # A window of the wrong shape is left to each call to report; NaN samples make a NaN spectrum, and

@@ -8,7 +8,7 @@ of:
 
 - ``overall_rms``: RMS of the window's raw samples, from the recorded raw blocks of the window's key
   (or the diagnosis provenance's ``overall_rms`` when the raw blocks were not recorded; the daemon's own
-  ``overall_rms`` and ISO ``velocity_rms_mm_s`` message keys when present, `monitor.condition`);
+  ``overall_rms`` and ISO ``velocity_rms_mm_s`` message keys when present, `monitor.condition.condition`);
 - ``severity_index``: the enveloped value, Σ fault-line amplitudes / envelope mean (`monitor.diagnosis`);
 - per fault family (bpfo, bpfi, two_bsf, ftf): ``<family>_evidence_db`` (the envelope assessor's family
   evidence, in every window whatever the verdict), and ``<family>_amplitude`` / ``<family>_snr_db`` of the
@@ -21,7 +21,7 @@ and reports each quantity's first/last/max and its growth (least-squares slope p
 draws the trend panels (`monitor.plots.trend_panels`).
 
 ``--live`` asks running daemons instead: each bearing's ``plant/<site>/<machine>/<bearing>/trend``
-queryable (`monitor.condition.ConditionMonitor.trend`: the last windows' quantities and their growth).
+queryable (`monitor.condition.condition.ConditionMonitor.trend`: the last windows' quantities and their growth).
 """
 from __future__ import annotations
 
@@ -60,7 +60,7 @@ def points_from_diagnosis(msg: dict[str, Any]) -> dict[str, float]:
     prov = msg.get("provenance") or {}
     if isinstance(prov.get("overall_rms"), (int, float)):
         out["overall_rms"] = float(prov["overall_rms"])
-    for k in ("overall_rms", "velocity_rms_mm_s"):  # the daemon's condition values (monitor.condition)
+    for k in ("overall_rms", "velocity_rms_mm_s"):  # the daemon's condition values (monitor.condition.condition)
         if isinstance(msg.get(k), (int, float)) and math.isfinite(msg[k]):
             out[k] = float(msg[k])
     env = (prov.get("assessor_notes") or {}).get("envelope") or {}

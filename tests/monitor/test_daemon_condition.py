@@ -1,4 +1,4 @@
-"""Operating states, alarm limits, ISO 20816-3 zone and trends in the running daemon (monitor.condition).
+"""Operating states, alarm limits, ISO 20816-3 zone and trends in the running daemon (monitor.condition.condition).
 
 In-process on the virtual transport (and zenoh on loopback for the trend queryable). The vibration is a
 sinusoid at 100 Hz: windows of 0.2 s (and their 0.1 s hops) hold whole periods, so its RMS and velocity are
@@ -16,6 +16,7 @@ import pytest
 from pydantic import BaseModel
 
 from monitor import wire
+from monitor.condition.condition import QUANTITIES
 from monitor.config import ConfigError, load_config
 from monitor.daemon import Daemon
 from monitor.limits import learn_limit
@@ -322,7 +323,7 @@ def test_operating_state_config_fuzz_gives_a_config_or_one_config_error(tmp_path
                                             "k_alarm", "hysteresis", "bogus"]), scalar, max_size=5)
     state = st.fixed_dictionaries({"name": st.one_of(st.just("s"), scalar)}, optional={
         "rpm_min": scalar, "rpm_max": scalar,
-        "limits": st.dictionaries(st.sampled_from(list(__import__("monitor.condition").condition.QUANTITIES) + ["x"]),
+        "limits": st.dictionaries(st.sampled_from(list(QUANTITIES) + ["x"]),
                                   st.one_of(spec, scalar), max_size=3)})
 
     @settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])

@@ -12,7 +12,7 @@ from typing import Callable
 
 import numpy as np
 
-from monitor.report import BearingSection
+from monitor.report.report import BearingSection
 
 
 def recording_sections(path: str | Path, progress: Callable[[str], None] = lambda m: None) -> tuple[list[BearingSection], str]:

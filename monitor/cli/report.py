@@ -23,7 +23,7 @@ def run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from monitor.cli.freqs import resolve_geometry, shaft_hz_from
-    from monitor.report import file_section, write_report
+    from monitor.report.report import file_section, write_report
 
     src = Path(args.input)
     if src.suffix == ".mcap" or src.is_dir():

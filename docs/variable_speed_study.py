@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
-from monitor.diagnosis import diagnose_signal
+from monitor.analysis.diagnosis import diagnose_signal
 from monitor.limits import learn_limit
 from monitor.order_diagnosis import diagnose_auto, diagnose_orders, shaft_speed, speed_variation, tacholess_speed
 from monitor.trends import NS_PER_DAY, TrendStore

@@ -159,7 +159,7 @@ def responses_from_rfft(spectrum: np.ndarray, n: int, fs: float, rpm: float, geo
     """The responses of one channel (see `measure_channel`) from the rfft of its mean-free record.
 
     ``scale`` converts the spectrum's units to g (the spectrum peak scales with it, the squared-envelope
-    lines with its square), so a diagnosis can pass its own spectrum (`monitor.diagnosis.AnalysisContext`)
+    lines with its square), so a diagnosis can pass its own spectrum (`monitor.analysis.diagnosis.AnalysisContext`)
     of a channel in m/s² without a second transform.
     """
     from simulator.kinematics import defect_frequencies

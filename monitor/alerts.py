@@ -13,7 +13,7 @@ One noisy window neither raises nor clears an alarm (issue 6): a bearing moves *
 
 Every change of state, and a change of fault while warning or alarm, produces one `Alert` (pydantic, JSON
 on ``.../alert``): bearing, fault, severity, confidence, state, previous state, time, evidence summary.
-The inputs are `WindowVerdict` s; `verdict_from_diagnosis` adapts a ``monitor.diagnosis.Diagnosis``.
+The inputs are `WindowVerdict` s; `verdict_from_diagnosis` adapts a ``monitor.analysis.diagnosis.Diagnosis``.
 """
 from __future__ import annotations
 
@@ -64,7 +64,7 @@ class WindowVerdict:
 
 
 def verdict_from_diagnosis(diagnosis: Any, time_ns: int) -> WindowVerdict:
-    """Adapt a `monitor.diagnosis.Diagnosis` (fault, confidence, severity, evidence, reason)."""
+    """Adapt a `monitor.analysis.diagnosis.Diagnosis` (fault, confidence, severity, evidence, reason)."""
     lines = getattr(diagnosis, "evidence", None) or []
     summary = ", ".join(f"{e.name} {e.snr_db:.1f} dB" for e in lines[:4]) or getattr(diagnosis, "reason", "")
     return WindowVerdict(fault=str(diagnosis.fault), confidence=float(diagnosis.confidence), time_ns=int(time_ns),

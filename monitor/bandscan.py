@@ -1,7 +1,7 @@
 """Where each defect family is strongest: the band search of the diagnosis, shown family by family.
 
-The diagnosis (`monitor.diagnosis.analyse`) scores every defect family and every decoy family in every
-band of the kurtogram's tree (`monitor.diagnosis.BandSearch`, the targeted band selection of the
+The diagnosis (`monitor.analysis.diagnosis.analyse`) scores every defect family and every decoy family in every
+band of the kurtogram's tree (`monitor.analysis.diagnosis.BandSearch`, the targeted band selection of the
 IESFOgram kind: Mauricio, Smith, Randall, Antoni & Gryllias, MSSP 144 (2020) 106891 — choose the band by
 the cyclic frequencies sought, not by kurtosis) and decides on each family's best band against the best
 decoy of its structure. ``bearing-monitor diagnose FILE --band-scan`` shows that search to the engineer:
@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from monitor.diagnosis import DiagnosisConfig, analyse
+from monitor.analysis.diagnosis import DiagnosisConfig, analyse
 from simulator.errors import InputError
 from simulator.geometry import BearingGeometry
 

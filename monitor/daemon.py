@@ -7,7 +7,7 @@ Threads and queues (issue 6: ingest never waits for analysis):
   A full window goes into a bounded analysis queue with ``put_nowait``; when the queue is full the window
   is dropped and counted (``windows_dropped``), never waited for.
 * **analysis** (``limits.analysis_workers`` threads): the injected ``analyse(samples, fs, geometry,
-  shaft_hz, provenance=...)`` (default `monitor.diagnosis.diagnose_signal`) → diagnosis JSON published on
+  shaft_hz, provenance=...)`` (default `monitor.analysis.diagnosis.diagnose_signal`) → diagnosis JSON published on
   ``.../diagnosis`` and recorded → the bearing's alert state machine → `Alert` published on ``.../alert``.
 * zenoh services on the publishing session: ``.../status`` and ``.../alerts`` queryables, ``.../alive``
   liveliness token.
@@ -312,9 +312,9 @@ class Daemon:
                                     initargs=(self._warm_specs(),), on_restart=self._worker_restarted,
                                     call_timeout_s=cfg.limits.analysis_timeout_s)
             if self.analyse is default_analyse:
-                # Results come back as monitor.diagnosis.Diagnosis: unpickling the first one imported that
+                # Results come back as monitor.analysis.diagnosis.Diagnosis: unpickling the first one imported that
                 # module (and built its pydantic models) here, ~40 ms in the middle of the first windows.
-                importlib.import_module("monitor.diagnosis")
+                importlib.import_module("monitor.analysis.diagnosis")
         elif self.analyse is default_analyse:
             _warm_worker(self._warm_specs())  # the models load now, not on the first window
         if self.state_file is not None:
@@ -786,7 +786,7 @@ class Daemon:
         if shaft_hz is None:
             raise BearingMonitorError(f"{w.key}: no shaft speed yet")
         # A speed given exactly (a fixed set point the machine holds, a tacho) is refined within ±2 %; an
-        # estimated one is a nominal the true speed may lie ±8 % from (monitor.diagnosis, speed search).
+        # estimated one is a nominal the true speed may lie ±8 % from (monitor.analysis.diagnosis, speed search).
         prov = {"key": w.key, "window_start_ns": w.t0_ns, "window_end_ns": w.t_end_ns, "units": b.units,
                 "speed_search": SPEED_SEARCH[b.speed.source]}
         args = (self.analyse, w.samples, w.fs, b.bearing_geometry, shaft_hz, prov, b.units, b.iso20816)

@@ -1,9 +1,9 @@
 """The fused verdict: envelope matching + response-surface residuals + classifier probabilities → one `Diagnosis`.
 
-Built on the assessor hook of `monitor.diagnosis` (read its docstring): every part returns per-fault
-log-odds against healthy (nats), `monitor.diagnosis.fuse` adds them and takes a softmax. The parts:
+Built on the assessor hook of `monitor.analysis.diagnosis` (read its docstring): every part returns per-fault
+log-odds against healthy (nats), `monitor.analysis.diagnosis.fuse` adds them and takes a softmax. The parts:
 
-* ``envelope`` — `monitor.diagnosis.EnvelopeAssessor` (always on): line families in the squared
+* ``envelope`` — `monitor.analysis.diagnosis.EnvelopeAssessor` (always on): line families in the squared
   envelope spectrum;
 * ``rsm`` — `monitor.rsm_assessor.RsmAssessor`: residuals of the measured responses against the rig's
   fitted response surfaces per hypothesis; it abstains (no scores) outside the surfaces' range (another
@@ -38,7 +38,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from monitor.diagnosis import FAULTS, AnalysisContext, Assessment, Diagnosis, diagnose_signal
+from monitor.analysis.diagnosis import FAULTS, AnalysisContext, Assessment, Diagnosis, diagnose_signal
 from simulator.geometry import BearingGeometry
 
 #: Two parts each this sure of different labels → ``unknown``.
@@ -214,7 +214,7 @@ def fused_diagnosis(
 
     Parameters
     ----------
-    x, fs, geometry, shaft_hz : as `monitor.diagnosis.diagnose_signal`.
+    x, fs, geometry, shaft_hz : as `monitor.analysis.diagnosis.diagnose_signal`.
     parts : subset of `PARTS` (``envelope`` is always on): e.g. ``("envelope",)`` for the ablation.
     classifier : a `ClassifierAssessor` (default: `shipped_classifier`) when ``"classifier"`` in parts.
     rsm : an `monitor.rsm_assessor.RsmAssessor` (default: `shipped_rsm`, a channel in m/s²) when ``"rsm"``
@@ -244,7 +244,7 @@ def fused_diagnosis(
     # Healthy against a fault is the detection question the summed evidence answers (the envelope cannot
     # tell an outer-race spall from the healthy varying-compliance line: BPFO = VC, PAPER.md §2 — the
     # response surface overrules it there), and a learned part sure of a fault with no line of its own
-    # has no say (`monitor.diagnosis.fuse`).
+    # has no say (`monitor.analysis.diagnosis.fuse`).
     labels = {lab for lab in confident.values() if lab in supported}
     # A learned part sure of a fault the physics gives no line of, on a record where the physics found
     # another fault: neither can be trusted to name the fault (the envelope may read the lines of another

@@ -24,7 +24,7 @@ class LiveState:
         self._cache: dict[str, tuple[int, dict]] = {}
 
     def _spectrum(self, bearing_path: str, window, shaft_hz: float) -> dict:
-        from monitor.diagnosis import DiagnosisConfig, analyse
+        from monitor.analysis.diagnosis import DiagnosisConfig, analyse
 
         with self._lock:
             hit = self._cache.get(bearing_path)

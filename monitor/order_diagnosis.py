@@ -1,7 +1,7 @@
 """Diagnosis at varying speed: the same envelope diagnosis, run in the shaft-angle (order) domain.
 
 At constant speed a defect line sits at a fixed frequency; through a run-up it smears over the speed range
-and `monitor.diagnosis.diagnose_signal` goes blind. Resampled to uniform shaft angle, a "frequency" is an
+and `monitor.analysis.diagnosis.diagnose_signal` goes blind. Resampled to uniform shaft angle, a "frequency" is an
 order (events per revolution), the shaft runs at order 1, and BPFO, BPFI, 2·BSF, FTF are their fixed
 multipliers: ``diagnose_signal(angle_signal, fs=samples_per_rev, geometry, shaft_hz=1.0)`` matches them
 as it would at a constant 1 Hz, and the verdict is converted back to Hz at the mean speed.
@@ -42,7 +42,7 @@ import numpy as np
 from scipy import fft as sfft
 from scipy import ndimage
 
-from monitor.diagnosis import Assessor, Diagnosis, DiagnosisConfig, Evidence, Frequencies, diagnose_signal
+from monitor.analysis.diagnosis import Assessor, Diagnosis, DiagnosisConfig, Evidence, Frequencies, diagnose_signal
 from monitor.dsp.envelope import band_bins
 from monitor.dsp.kurtogram import kurtogram_from_rfft, tree_levels
 from monitor.dsp.orders import angle_resample
@@ -419,7 +419,7 @@ def diagnose_auto(x: np.ndarray, fs: float, geometry: BearingGeometry, shaft_hz:
     ``shaft_hz·(1 ± search)``. A tacholess estimate switches to the order domain only if its mean ridge
     confidence reaches ``min_confidence`` (a wrong ridge would resample by a wrong angle: the constant-
     speed verdict at the given speed is the safer one, and the provenance says why it was kept). Otherwise
-    `monitor.diagnosis.diagnose_signal` runs exactly as it would without this function, at ``shaft_hz``
+    `monitor.analysis.diagnosis.diagnose_signal` runs exactly as it would without this function, at ``shaft_hz``
     (or the tacho's mean speed when no speed is given); ``provenance["speed_check"]`` records the check.
     ``constant_path(x, fs, geometry, shaft_hz, provenance=...)`` replaces `diagnose_signal` there (the CLI
     passes the fused analysis of `monitor.pipeline`; its models know constant-speed records only).

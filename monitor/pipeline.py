@@ -15,7 +15,7 @@ from typing import Any, Sequence
 import numpy as np
 from scipy import fft as sfft
 
-from monitor.diagnosis import DiagnosisConfig
+from monitor.analysis.diagnosis import DiagnosisConfig
 from monitor.fusion import PARTS, fused_diagnosis, shipped_classifier, shipped_rsm
 
 

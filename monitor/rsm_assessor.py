@@ -1,11 +1,11 @@
-"""The response-surface assessor: the rig's fitted surfaces as evidence in `monitor.diagnosis`.
+"""The response-surface assessor: the rig's fitted surfaces as evidence in `monitor.analysis.diagnosis`.
 
 Use: ``diagnose_signal(x, fs, geometry, shaft_hz, assessors=[RsmAssessor()])``. For the window at its
 refined speed, each hypothesis (healthy, outer race, inner race, ball) predicts the responses of the DOE
 (``models.rigdoe``: the spectrum peak of the channel and, on the load direction, the squared-envelope lines
 at BPFO, BPFI, 2·BSF); ``models.rigsurface.rsm_evidence`` turns the residuals into χ²_h.
 
-Score (log-odds against healthy, nats, as `monitor.diagnosis.Assessment` wants): −(χ²_f − χ²_healthy)/(2·T)
+Score (log-odds against healthy, nats, as `monitor.analysis.diagnosis.Assessment` wants): −(χ²_f − χ²_healthy)/(2·T)
 with T = max(1, χ²_min/k), k the number of responses: the Gaussian log-likelihood ratio, tempered by the
 best hypothesis's reduced χ² so that a window no surface explains well (a different machine, an unmodelled
 fault) carries proportionally less weight; then clipped to ±``max_score`` nats, because the surfaces'
@@ -28,13 +28,13 @@ from __future__ import annotations
 
 import math
 
-from monitor.diagnosis import AnalysisContext, Assessment
+from monitor.analysis.diagnosis import AnalysisContext, Assessment
 
 VERSION = "2"
 
 
 class RsmAssessor:
-    """Assessor (monitor.diagnosis protocol) comparing a window's response amplitudes with the surfaces.
+    """Assessor (monitor.analysis.diagnosis protocol) comparing a window's response amplitudes with the surfaces.
 
     Parameters
     ----------
@@ -49,7 +49,7 @@ class RsmAssessor:
     """
 
     name = "rsm"
-    #: The response surface may take a fault the envelope detected down to healthy (`monitor.diagnosis.fuse`).
+    #: The response surface may take a fault the envelope detected down to healthy (`monitor.analysis.diagnosis.fuse`).
     clears = True
 
     def __init__(self, surfaces=None, *, axis: str = "vertical", scale_to_g: float = 1.0, sensor: bool = True,

@@ -4,7 +4,7 @@ All three run in the same process on the same window; the first two interleaved 
 a loop of its own after it (interleaved, its large arrays slowed what ran after it by evicting it from the
 caches):
 
-* full: `monitor.diagnosis.diagnose_signal` — sensor checks, speed refinement, shaft-line removal,
+* full: `monitor.analysis.diagnosis.diagnose_signal` — sensor checks, speed refinement, shaft-line removal,
   fast kurtogram (band selection), squared envelope spectrum, matching of all families, fusion;
 * plain: Butterworth band-pass (order 4, SOS) + ``sosfiltfilt`` + ``hilbert`` + ``rfft`` of the squared
   envelope, on a band fixed in advance (what most tutorials and peers do, with no band selection at all);
@@ -67,7 +67,7 @@ def plain_envelope(x: np.ndarray, fs: float, band=(4000.0, 8000.0)) -> np.ndarra
 
 def run(progress) -> dict[str, float]:
     from monitor.benchmarks.reference import plain_kurtogram_envelope
-    from monitor.diagnosis import DiagnosisConfig, diagnose_signal
+    from monitor.analysis.diagnosis import DiagnosisConfig, diagnose_signal
     from simulator import lookup_bearing
 
     x = window()

@@ -27,7 +27,7 @@ def sample_paths() -> list:
 def run(args: argparse.Namespace) -> int:
     from monitor.cli._output import print_json, table
     from monitor.cli.diagnose import summary
-    from monitor.diagnosis import diagnose_signal
+    from monitor.analysis.diagnosis import diagnose_signal
     from monitor.readers import read_recording
     from simulator import lookup_bearing
 

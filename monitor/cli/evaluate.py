@@ -160,7 +160,7 @@ def _trials(args, factory, rig, train_windows) -> dict:
     from monitor.fusion import ClassifierAssessor, fused_diagnosis
 
     ca = ClassifierAssessor(m, {"sha256": "rig+data"}, window_s=args.window_s)
-    from monitor.diagnosis import DiagnosisConfig
+    from monitor.analysis.diagnosis import DiagnosisConfig
 
     exact = DiagnosisConfig(speed_tolerance=0.02)  # the rig runs at its set speed: known, as a tacho knows it
     for n, trial in TRIALS.items():

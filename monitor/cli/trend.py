@@ -9,7 +9,7 @@ of:
 - ``overall_rms``: RMS of the window's raw samples, from the recorded raw blocks of the window's key
   (or the diagnosis provenance's ``overall_rms`` when the raw blocks were not recorded; the daemon's own
   ``overall_rms`` and ISO ``velocity_rms_mm_s`` message keys when present, `monitor.condition.condition`);
-- ``severity_index``: the enveloped value, Σ fault-line amplitudes / envelope mean (`monitor.diagnosis`);
+- ``severity_index``: the enveloped value, Σ fault-line amplitudes / envelope mean (`monitor.analysis.diagnosis`);
 - per fault family (bpfo, bpfi, two_bsf, ftf): ``<family>_evidence_db`` (the envelope assessor's family
   evidence, in every window whatever the verdict), and ``<family>_amplitude`` / ``<family>_snr_db`` of the
   family's fundamental when it is part of the verdict's evidence;

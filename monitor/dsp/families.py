@@ -22,7 +22,7 @@ for any number of bands at once:
    integers (`decoy_specs`, "comb decoys"), because there the lines a healthy machine makes close to its
    shaft harmonics (belt slip, a second shaft, sidebands of the harmonics) are the null to beat.
 3. **How much.** `family_evidence` scores every family in every row of a stack of SES (one row per band)
-   with the rule of `monitor.diagnosis`: Σ over harmonics of the dB excess over ``line_db``, plus
+   with the rule of `monitor.analysis.diagnosis`: Σ over harmonics of the dB excess over ``line_db``, plus
    ``sideband_weight`` × the same over the sidebands, all of it only if the fundamental clears
    ``gate_db`` (else the fundamental's own excess only).
 

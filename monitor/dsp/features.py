@@ -74,7 +74,7 @@ MOD_INDEX_FAMILIES = ("bpfo", "bpfi", "two_bsf", "ftf")
 N_OCTAVES = 6
 
 #: Slip tolerance of a fundamental (relative): Randall & Antoni 2011 §2 quote 1–2 % slip; 3 % as the
-#: diagnosis uses (`monitor.diagnosis.DiagnosisConfig.slip_tolerance`).
+#: diagnosis uses (`monitor.analysis.diagnosis.DiagnosisConfig.slip_tolerance`).
 SLIP = 0.03
 
 #: Range of an SNR feature in dB: below −10 dB a reading is a hole in the spectrum, not information; the
@@ -170,7 +170,7 @@ def to_analysis_rate(x: np.ndarray, fs: float, spectrum: np.ndarray | None = Non
     """The window at the analysis rate: ``(y, Y, fa)`` — samples, their rfft, and the rate in Hz.
 
     Spectral resampling: Y is the rfft of ``x − mean(x)`` (``spectrum`` if given: the caller's, e.g.
-    `monitor.diagnosis.AnalysisContext.spectrum` of the same window) cut to its first m//2 + 1 bins and
+    `monitor.analysis.diagnosis.AnalysisContext.spectrum` of the same window) cut to its first m//2 + 1 bins and
     scaled by m/n, with m = round(n·`ANALYSIS_FS`/fs); y = irfft(Y, m). That is band-limited
     interpolation with an ideal low-pass at the new Nyquist frequency (no aliasing, no pass-band ripple).
     ``fa = m·fs/n`` is the exact rate of y (`ANALYSIS_FS` when n·ANALYSIS_FS/fs is an integer); y has
@@ -252,7 +252,7 @@ def octave_power_fractions(spectrum: np.ndarray) -> np.ndarray:
 def min_window_s(geometry: BearingGeometry, shaft_hz: float) -> float:
     """Shortest window in s for the envelope features: the resolution fs/n must be ≤ FTF/4.
 
-    The same bound as the diagnosis (`monitor.diagnosis.required_duration_s`): the ±FTF sidebands of
+    The same bound as the diagnosis (`monitor.analysis.diagnosis.required_duration_s`): the ±FTF sidebands of
     2·BSF then fall ≥ 4 resolution bins from their carrier.
     """
     return 4.0 / defect_frequencies(geometry, shaft_hz).ftf

@@ -41,10 +41,10 @@ class BearingSection:
     """What the report shows for one bearing (one channel)."""
 
     title: str
-    diagnosis: Any  # monitor.diagnosis.Diagnosis
+    diagnosis: Any  # monitor.analysis.diagnosis.Diagnosis
     x: np.ndarray
     fs: float
-    context: Any | None  # monitor.diagnosis.AnalysisContext (None for an unknown/sensor-fault verdict)
+    context: Any | None  # monitor.analysis.diagnosis.AnalysisContext (None for an unknown/sensor-fault verdict)
     details: dict[str, Any] = field(default_factory=dict)
     trend: dict[str, Any] | None = None  # {"t_s": [...], "series": {name: [...]}} for a recording
     alerts: list[dict] = field(default_factory=list)
@@ -156,7 +156,7 @@ def render(sections: list[BearingSection], *, title: str, subtitle: str = "", ex
 def file_section(path: str | Path, *, geometry, shaft_hz: float | None, fs: float | None, channel=None,
                  title: str | None = None) -> BearingSection:
     """Diagnose one channel of a file `diagnose` reads and gather what the report shows."""
-    from monitor.diagnosis import DiagnosisConfig, analyse
+    from monitor.analysis.diagnosis import DiagnosisConfig, analyse
     from monitor.pipeline import analyse_window
     from monitor.readers import read_recording
     from simulator.errors import InputError

@@ -173,7 +173,7 @@ def test_rsm_assessor_measures_from_the_diagnosis_spectrum():
     """The assessor reads the responses off the shared AnalysisContext's spectrum of a channel in m/s²:
     the same numbers as the DOE's `measure_channel` on the record in g (1e-12 relative: a scale applied
     before or after the transform differs by rounding only)."""
-    from monitor.diagnosis import DiagnosisConfig, analyse
+    from monitor.analysis.diagnosis import DiagnosisConfig, analyse
     from models.rigdoe import responses_from_rfft
     from simulator.params import G
 

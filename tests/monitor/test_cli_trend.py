@@ -16,7 +16,7 @@ import pytest
 from monitor import keys, wire
 from monitor.alerts import iso_time
 from monitor.cli import main
-from monitor.diagnosis import diagnose_signal
+from monitor.analysis.diagnosis import diagnose_signal
 from monitor.dsp.block import Block
 from monitor.recording import Recorder
 from simulator.geometry import lookup_bearing

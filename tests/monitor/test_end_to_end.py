@@ -1,6 +1,6 @@
 """End to end with real processes on loopback: rig process → zenoh or CAN → daemon process → a separate
 ``alerts`` subscriber process; the recording it leaves replays to the same diagnoses; SIGKILL and restart
-salvage the recording. The real analysis (monitor.diagnosis) runs in the daemon.
+salvage the recording. The real analysis (monitor.analysis.diagnosis) runs in the daemon.
 """
 from __future__ import annotations
 

@@ -50,7 +50,7 @@ def test_fused_verdict_on_unseen_rig_records(model, label):
 
 def test_classifier_scores_are_log_odds_against_healthy(model):
     rec = _fresh("inner_race", seed=99)
-    from monitor.diagnosis import analyse, DiagnosisConfig
+    from monitor.analysis.diagnosis import analyse, DiagnosisConfig
 
     ctx = analyse(rec.x, rec.fs, rec.geometry, rec.shaft_hz, DiagnosisConfig())
     a = ClassifierAssessor(model, {})(ctx)
@@ -67,7 +67,7 @@ def test_classifier_scores_are_log_odds_against_healthy(model):
 def test_a_whole_record_window_reuses_the_diagnosis_spectrum_with_identical_features(model):
     # The daemon's case, a record that is one classifier window: the features take the diagnosis's rfft
     # (at 25.6 kHz here, so the spectral resampling runs) and must equal the standalone features bit for bit.
-    from monitor.diagnosis import DiagnosisConfig, analyse
+    from monitor.analysis.diagnosis import DiagnosisConfig, analyse
     from monitor.dsp.features import extract_features
 
     rec = _fresh("outer_race", seed=99)
@@ -102,7 +102,7 @@ class FixedOpinion:
         self.scores = scores
 
     def __call__(self, ctx):
-        from monitor.diagnosis import Assessment
+        from monitor.analysis.diagnosis import Assessment
 
         return Assessment(assessor=self.name, version=self.version, scores=self.scores)
 
@@ -237,7 +237,7 @@ def test_the_shipped_classifier_knows_what_it_has_not_seen():
     # and there the classifier abstains and says why, while the envelope still decides.
     from pathlib import Path
 
-    from monitor.diagnosis import DiagnosisConfig, analyse
+    from monitor.analysis.diagnosis import DiagnosisConfig, analyse
     from monitor.fusion import shipped_classifier
     from monitor.readers import read_recording
     from simulator.geometry import lookup_bearing

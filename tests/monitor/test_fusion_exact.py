@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pytest
 
-from monitor.diagnosis import DiagnosisConfig, analyse
+from monitor.analysis.diagnosis import DiagnosisConfig, analyse
 from monitor.fusion import MAX_NATS, ClassifierAssessor
 from simulator.geometry import lookup_bearing
 

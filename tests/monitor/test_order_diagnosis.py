@@ -8,7 +8,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from monitor.diagnosis import diagnose_signal
+from monitor.analysis.diagnosis import diagnose_signal
 from monitor.dsp.speed import SpeedProfile
 from monitor.order_diagnosis import (
     diagnose_auto, diagnose_orders, shaft_speed, speed_variation, speed_varies, tacholess_speed,

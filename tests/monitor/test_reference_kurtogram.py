@@ -8,7 +8,7 @@ import pytest
 
 from monitor.benchmarks.diagnosis import FS, plain_envelope, window
 from monitor.benchmarks.reference import band_envelope, classic_fast_kurtogram, plain_kurtogram_envelope
-from monitor.diagnosis import DiagnosisConfig
+from monitor.analysis.diagnosis import DiagnosisConfig
 from monitor.dsp.kurtogram import fast_kurtogram
 
 RESONANCE_HZ = 6000.0

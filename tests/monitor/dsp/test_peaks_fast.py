@@ -143,7 +143,7 @@ def test_real_envelope_spectrum_calls_bit_identical():
     from simulator.defects import Defect
     from simulator.rig import Rig
     from monitor.dsp import features as F
-    from monitor import diagnosis as D
+    from monitor.analysis import diagnosis as D
 
     rig = Rig(defects=[Defect(kind="inner")], rpm=3000, fs=25600.0, sensor=True)
     rig.read(25600)

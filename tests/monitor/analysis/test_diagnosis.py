@@ -5,7 +5,7 @@ import re
 import numpy as np
 import pytest
 
-from monitor.diagnosis import Assessment, Diagnosis, DiagnosisConfig, diagnose_signal
+from monitor.analysis.diagnosis import Assessment, Diagnosis, DiagnosisConfig, diagnose_signal
 from simulator import defect_frequencies, lookup_bearing
 from simulator.errors import InputError
 
@@ -162,7 +162,7 @@ def test_config_is_validated():
 
 
 def test_diagnose_block_carries_the_block_metadata():
-    from monitor.diagnosis import diagnose_block
+    from monitor.analysis.diagnosis import diagnose_block
     from monitor.dsp.block import Block
 
     b = Block(fault_signal(F.bpfo), FS, t0_ns=1_700_000_000_000_000_000, channel="pump3.de.accel_x", seq=7)

@@ -2,7 +2,7 @@
 import pytest
 
 from monitor.cli.demo import sample_paths
-from monitor.diagnosis import diagnose_signal
+from monitor.analysis.diagnosis import diagnose_signal
 from monitor.readers import read_recording
 from simulator import lookup_bearing
 

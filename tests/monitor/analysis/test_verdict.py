@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from scipy import fft as sfft
 
-from monitor.diagnosis import diagnose_signal
+from monitor.analysis.diagnosis import diagnose_signal
 from monitor.dsp.peaks import floor_curve
 from monitor.dsp.speed import shaft_comb_speed
 from monitor.dsp.whitening import remove_discrete_lines_rfft

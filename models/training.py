@@ -430,7 +430,7 @@ def calibration_table(confidence: Sequence[float], correct: Sequence[bool], *, b
 
 def recording_verdicts(proba: np.ndarray, classes: Sequence[str], recordings: np.ndarray) -> dict[str, dict]:
     """Per recording: the class of the largest mean log-probability over its windows, and the mean probabilities."""
-    # Called on every live window (`monitor.fusion.ClassifierAssessor`), so written without numpy's
+    # Called on every live window (`monitor.analysis.fusion.ClassifierAssessor`), so written without numpy's
     # Python-level wrappers: np.minimum/np.maximum are what np.clip computes, sum / count what np.mean
     # computes, .tolist() the floats float() gives — the same numbers (tests/models/test_training_exact.py).
     out = {}

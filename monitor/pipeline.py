@@ -1,7 +1,7 @@
 """The analysis every entry point runs: `diagnose`, `replay` and the daemon call `analyse_window`.
 
 One window of one channel → the fused `Diagnosis` of DESIGN.md: envelope matching, the response-surface
-residuals and the classifiers (`monitor.fusion`). The daemon's workers call `analyse_and_measure`: the
+residuals and the classifiers (`monitor.analysis.fusion`). The daemon's workers call `analyse_and_measure`: the
 same diagnosis and the window's condition values (`monitor.condition.condition.measure`) from one FFT of it. The
 shipped model artifacts are loaded once per process (the daemon's worker processes each load them on
 their first window, or at warm-up) and never per window: loading the classifier artifact costs ~0.2 s,
@@ -16,7 +16,7 @@ import numpy as np
 from scipy import fft as sfft
 
 from monitor.analysis.diagnosis import DiagnosisConfig
-from monitor.fusion import PARTS, fused_diagnosis, shipped_classifier, shipped_rsm
+from monitor.analysis.fusion import PARTS, fused_diagnosis, shipped_classifier, shipped_rsm
 
 
 def warm_up() -> None:

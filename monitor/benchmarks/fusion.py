@@ -2,7 +2,7 @@
 
 The same window as the diagnosis suite (`monitor.benchmarks.diagnosis.window`), interleaved, median of
 repeats. Figures: ``features_ms_51k2`` (`monitor.dsp.features.extract_features`, resampling to 12 kHz
-included), ``fused_diagnosis_ms_51k2`` (`monitor.fusion.fused_diagnosis` with the shipped classifier
+included), ``fused_diagnosis_ms_51k2`` (`monitor.analysis.fusion.fused_diagnosis` with the shipped classifier
 artifact and RSM bundle loaded once, as `monitor.pipeline` does; DESIGN.md's ≤ 5 ms target is for this
 full path; on this 6205 window the RSM abstains: another bearing), and ``fusion_vs_envelope``,
 its ratio to the envelope-only verdict in the same run; ``fused_diagnosis_ms_rig_25k6``, the same on a
@@ -19,10 +19,10 @@ NAME = "fusion"
 
 def run(progress) -> dict[str, float]:
     from monitor import pipeline
-    from monitor.fusion import shipped_classifier, shipped_rsm
+    from monitor.analysis.fusion import shipped_classifier, shipped_rsm
     from monitor.benchmarks.diagnosis import FS, SHAFT_HZ, window
     from monitor.dsp.features import extract_features
-    from monitor.fusion import fused_diagnosis
+    from monitor.analysis.fusion import fused_diagnosis
     from simulator import lookup_bearing
 
     x = window()
@@ -58,7 +58,7 @@ def _rig_window(progress, clf, rsm) -> float:
     """``fused_diagnosis_ms_rig_25k6``: the fused verdict of 1 s of the virtual rig's kankar2011 bearing
     (outer-race spall, 5000 rpm, 25.6 kHz, sensor path; in m/s² as the daemon gets it), where the response
     surfaces apply as well: the window of the replay benchmark (`monitor.benchmarks.streaming`)."""
-    from monitor.fusion import fused_diagnosis
+    from monitor.analysis.fusion import fused_diagnosis
     from simulator.defects import Defect
     from simulator.geometry import lookup_bearing
     from simulator.rig import Rig

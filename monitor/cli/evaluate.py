@@ -9,7 +9,7 @@ and the first figure is the false-alarm rate on healthy recordings. Printed, per
 
 1. **sim-to-real** — the classifier ensemble trained on the rig design only, tested on M's recordings;
 2. **leave one machine out** — trained on the rig design plus every *other* machine, tested on M: the
-   classifier alone, and the fused verdict of each recording (`monitor.fusion`, that fold's classifier)
+   classifier alone, and the fused verdict of each recording (`monitor.analysis.fusion`, that fold's classifier)
    with the envelope alone, envelope + classifier, and all parts: per class, and the false alarms
    (a fault or ``unknown`` on a healthy recording) and missed faults;
 3. **rig trials** (unless ``--no-trials``) — the 8 DOE trials of PAPER.md Table 4 simulated (2 s,
@@ -83,7 +83,7 @@ def verdict_summary(per: dict) -> dict:
 def run(args: argparse.Namespace) -> int:
     from models.training import concat, dataset_from_recordings, evaluate, recording_verdicts
     from monitor.cli.train import build_datasets, data_spec, load_manifest, make_model
-    from monitor.fusion import ClassifierAssessor, fused_diagnosis
+    from monitor.analysis.fusion import ClassifierAssessor, fused_diagnosis
     from simulator import InputError
 
     t_start = time.perf_counter()
@@ -157,7 +157,7 @@ def _trials(args, factory, rig, train_windows) -> dict:
     m = factory().fit(train.X, train.y, train.groups)
     params = RigParameters()
     rows = {}
-    from monitor.fusion import ClassifierAssessor, fused_diagnosis
+    from monitor.analysis.fusion import ClassifierAssessor, fused_diagnosis
 
     ca = ClassifierAssessor(m, {"sha256": "rig+data"}, window_s=args.window_s)
     from monitor.analysis.diagnosis import DiagnosisConfig

@@ -160,7 +160,7 @@ class ClassifierAssessor:
         # The ensemble's probabilities are the mean of its members' (computed once: the forest dominates).
         # Means here are written as sum / count: what np.mean computes (the members added one after the
         # other, a window mean by the reduction np.mean uses, then one division), without its ~4 µs wrapper
-        # per call (tests/monitor/test_fusion_exact.py checks the scores against the rule in plain numpy).
+        # per call (tests/monitor/analysis/test_fusion_exact.py checks the scores against the rule in plain numpy).
         proba = sum(members.values()) / len(members) if members else self.model.predict_proba(X)
         v = recording_verdicts(proba, classes, np.array(["record"] * X.shape[0]))["record"]
         p = v["probabilities"]

@@ -7,7 +7,7 @@ import pytest
 
 from models.classifiers import EnsembleClassifier, feature_set
 from models.training import dataset_from_recordings, rig_design, rig_recordings
-from monitor.fusion import ClassifierAssessor, fused_diagnosis
+from monitor.analysis.fusion import ClassifierAssessor, fused_diagnosis
 from simulator.errors import InputError
 
 
@@ -191,7 +191,7 @@ def test_shipped_artifacts_by_default_on_a_bundled_sample():
     from monitor.readers import read_recording
     from simulator.geometry import lookup_bearing
 
-    path = Path(__file__).resolve().parents[2] / "monitor" / "samples" / "cwru_ir007_1hp.npz"
+    path = Path(__file__).resolve().parents[3] / "monitor" / "samples" / "cwru_ir007_1hp.npz"
     rec = read_recording(path)
     d = fused_diagnosis(rec.samples, rec.fs, lookup_bearing("6205"), rec.rpm / 60.0)
     assert d.fault == "inner_race"
@@ -238,13 +238,13 @@ def test_the_shipped_classifier_knows_what_it_has_not_seen():
     from pathlib import Path
 
     from monitor.analysis.diagnosis import DiagnosisConfig, analyse
-    from monitor.fusion import shipped_classifier
+    from monitor.analysis.fusion import shipped_classifier
     from monitor.readers import read_recording
     from simulator.geometry import lookup_bearing
 
     ca = shipped_classifier()
     g = lookup_bearing("6205")
-    path = Path(__file__).resolve().parents[2] / "monitor" / "samples" / "cwru_ir007_1hp.npz"
+    path = Path(__file__).resolve().parents[3] / "monitor" / "samples" / "cwru_ir007_1hp.npz"
     rec = read_recording(path)
     seen = ca(analyse(rec.samples, rec.fs, g, rec.rpm / 60.0, DiagnosisConfig()))
     assert seen.notes["applicable"] and seen.notes["novelty"] < 1.0

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from monitor.analysis.diagnosis import DiagnosisConfig, analyse
-from monitor.fusion import MAX_NATS, ClassifierAssessor
+from monitor.analysis.fusion import MAX_NATS, ClassifierAssessor
 from simulator.geometry import lookup_bearing
 
 CLASSES = np.array(["ball", "healthy", "inner_race", "outer_race"])

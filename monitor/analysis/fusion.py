@@ -5,7 +5,7 @@ log-odds against healthy (nats), `monitor.analysis.diagnosis.fuse` adds them and
 
 * ``envelope`` — `monitor.analysis.diagnosis.EnvelopeAssessor` (always on): line families in the squared
   envelope spectrum;
-* ``rsm`` — `monitor.rsm_assessor.RsmAssessor`: residuals of the measured responses against the rig's
+* ``rsm`` — `monitor.analysis.rsm_assessor.RsmAssessor`: residuals of the measured responses against the rig's
   fitted response surfaces per hypothesis; it abstains (no scores) outside the surfaces' range (another
   bearing, speed or sensor chain);
 * ``classifier`` — `ClassifierAssessor`: the calibrated probabilities of the shipped (or given)
@@ -197,7 +197,7 @@ def shipped_classifier() -> ClassifierAssessor:
 @lru_cache(maxsize=4)
 def shipped_rsm(units: str = "m/s^2"):
     """The shipped response surfaces as an assessor for a channel in ``units``, loaded once per process."""
-    from monitor.rsm_assessor import RsmAssessor
+    from monitor.analysis.rsm_assessor import RsmAssessor
     from simulator.errors import InputError
 
     if units not in _TO_G:
@@ -217,7 +217,7 @@ def fused_diagnosis(
     x, fs, geometry, shaft_hz : as `monitor.analysis.diagnosis.diagnose_signal`.
     parts : subset of `PARTS` (``envelope`` is always on): e.g. ``("envelope",)`` for the ablation.
     classifier : a `ClassifierAssessor` (default: `shipped_classifier`) when ``"classifier"`` in parts.
-    rsm : an `monitor.rsm_assessor.RsmAssessor` (default: `shipped_rsm`, a channel in m/s²) when ``"rsm"``
+    rsm : an `monitor.analysis.rsm_assessor.RsmAssessor` (default: `shipped_rsm`, a channel in m/s²) when ``"rsm"``
         in parts.
     spectrum : the window's rfft of x − mean(x), if the caller has it (`diagnose_signal`).
     """

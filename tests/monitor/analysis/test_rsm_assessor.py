@@ -8,7 +8,7 @@ noise seed (11) that no DOE run used, and a spall width (1.25 mm) between the de
 import pytest
 
 from monitor.analysis.diagnosis import diagnose_signal
-from monitor.rsm_assessor import RsmAssessor
+from monitor.analysis.rsm_assessor import RsmAssessor
 from simulator.defects import Defect
 from simulator.geometry import lookup_bearing
 from simulator.params import RigParameters, SensorPath

@@ -23,7 +23,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--channel", default=None, help="channel name or 0-based index (default: the first)")
     p.add_argument("--tacho", default=None, metavar="CHANNEL",
                    help="tachometer channel of the same file (name or index): the speed profile; a varying "
-                        "speed is then analysed in the order domain (monitor.order_diagnosis)")
+                        "speed is then analysed in the order domain (monitor.analysis.order_diagnosis)")
     p.add_argument("--ppr", type=int, default=1, help="tacho pulses per revolution (default 1)")
     p.add_argument("--band-scan", action="store_true",
                    help="also show where each defect family is strongest: its evidence in every band of a "
@@ -34,7 +34,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from monitor.cli.freqs import resolve_geometry, shaft_hz_from
-    from monitor.order_diagnosis import diagnose_auto
+    from monitor.analysis.order_diagnosis import diagnose_auto
     from monitor.pipeline import analyse_window
     from monitor.readers import read_recording
     from simulator import InputError

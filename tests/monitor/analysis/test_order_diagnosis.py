@@ -10,7 +10,7 @@ import pytest
 
 from monitor.analysis.diagnosis import diagnose_signal
 from monitor.dsp.speed import SpeedProfile
-from monitor.order_diagnosis import (
+from monitor.analysis.order_diagnosis import (
     diagnose_auto, diagnose_orders, shaft_speed, speed_variation, speed_varies, tacholess_speed,
 )
 from simulator.defects import Defect

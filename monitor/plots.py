@@ -213,7 +213,7 @@ def kurtogram(kg, fs: float, *, title: str = ""):
 
 
 def band_scan(scan, *, title: str = ""):
-    """A `monitor.bandscan.BandScan`: each family's evidence against the band's centre frequency (marker
+    """A `monitor.analysis.bandscan.BandScan`: each family's evidence against the band's centre frequency (marker
     size by band width), each family's best band marked, and what its decoys reach (its null) as a dashed
     line of its colour."""
     fig, ax = figure(9.0, 3.4)

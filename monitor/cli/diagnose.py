@@ -27,7 +27,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--ppr", type=int, default=1, help="tacho pulses per revolution (default 1)")
     p.add_argument("--band-scan", action="store_true",
                    help="also show where each defect family is strongest: its evidence in every band of a "
-                        "fixed tree against decoy families (monitor.bandscan; constant speed only)")
+                        "fixed tree against decoy families (monitor.analysis.bandscan; constant speed only)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=run)
 
@@ -60,7 +60,7 @@ def run(args: argparse.Namespace) -> int:
                       constant_path=lambda *a, **kw: analyse_window(*a, units=units, **kw))
     scan = None
     if args.band_scan:
-        from monitor.bandscan import band_scan
+        from monitor.analysis.bandscan import band_scan
 
         if d.fault == "unknown" and d.shaft_hz is None:
             raise InputError(f"--band-scan: {args.path} [{rec.channel}]: {d.reason}")

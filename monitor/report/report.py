@@ -98,10 +98,10 @@ def bearing_html(sec: BearingSection, index: int) -> str:
                           figure_id=f"ses-{index}", pixel_map=pixel_map))
         fig, _ = plots.kurtogram(ctx.kurtogram, sec.fs)
         parts.append(_img(plots.to_png(fig), "Fast kurtogram (Antoni 2007): the outlined band was demodulated."))
-        from monitor.bandscan import band_scan
+        from monitor.analysis.bandscan import band_scan
 
         fig, _ = plots.band_scan(band_scan(sec.x, sec.fs, ctx.geometry, ctx.shaft_hz_given))
-        parts.append(_img(plots.to_png(fig), "Band scan (monitor.bandscan): each family's envelope evidence in "
+        parts.append(_img(plots.to_png(fig), "Band scan (monitor.analysis.bandscan): each family's envelope evidence in "
                           "every band of a fixed tree; a family below the dashed line shows in no band more "
                           "than lines of nothing in particular do.", figure_id=f"bandscan-{index}"))
     units = sec.details.get("units", "m/s²")

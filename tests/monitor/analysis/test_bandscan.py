@@ -1,10 +1,10 @@
-"""The band scan (`monitor.bandscan`): the diagnosis's band search shown per family, against its decoys."""
+"""The band scan (`monitor.analysis.bandscan`): the diagnosis's band search shown per family, against its decoys."""
 import json
 
 import numpy as np
 import pytest
 
-from monitor.bandscan import band_scan
+from monitor.analysis.bandscan import band_scan
 from monitor.dsp.families import decoy_specs
 from monitor.cli import main
 from monitor.cli.demo import sample_paths

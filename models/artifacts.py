@@ -287,7 +287,7 @@ class _Unsupported(Exception):
 def warm_up() -> None:
     """Load (or compile, cached on disk) the kernels now, with the argument types of the live calls, so that
     the first window does not pay it (~0.5 s from the cache, ~2 s to compile). `FastPredictor` calls it:
-    loading the shipped classifier (`monitor.pipeline.warm_up`) warms them."""
+    loading the shipped classifier (`monitor.analysis.pipeline.warm_up`) warms them."""
     kernels = _KERNELS.get()
     if kernels is False:
         return

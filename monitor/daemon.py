@@ -60,9 +60,9 @@ _STATE_POLL_S = 0.25
 
 
 def default_analyse(samples, fs, geometry, shaft_hz, *, provenance=None):
-    """The analysis of DESIGN.md: the fused diagnosis of `monitor.pipeline` (envelope + RSM + classifiers);
+    """The analysis of DESIGN.md: the fused diagnosis of `monitor.analysis.pipeline` (envelope + RSM + classifiers);
     the channel's units travel in ``provenance["units"]``."""
-    from monitor.pipeline import analyse_window
+    from monitor.analysis.pipeline import analyse_window
 
     units = (provenance or {}).get("units", "m/s^2")
     return analyse_window(samples, fs, geometry, shaft_hz, units=units, provenance=provenance,
@@ -73,9 +73,9 @@ def _analyse_and_measure(analyse: Analyse, samples, fs, geometry, shaft_hz, prov
     """One window's diagnosis and its sample-based condition values (`monitor.condition.condition.measure`), in
     whichever process runs the analysis: the velocity spectrum then costs the daemon's own process (ingest,
     recording, publishing share its GIL) nothing either. The default analysis shares the window's FFT
-    with the measurement (`monitor.pipeline.analyse_and_measure`)."""
+    with the measurement (`monitor.analysis.pipeline.analyse_and_measure`)."""
     if analyse is default_analyse:
-        from monitor.pipeline import analyse_and_measure
+        from monitor.analysis.pipeline import analyse_and_measure
 
         return analyse_and_measure(samples, fs, geometry, shaft_hz, units=units, iso=iso, provenance=provenance,
                                    speed_search=(provenance or {}).get("speed_search"))
@@ -88,7 +88,7 @@ def _warm_worker(specs: tuple = ()) -> int:
     synthetic window of each kind of channel (``specs``: fs, window samples, geometry, shaft Hz, units), so
     that FFT plans, lazy imports and caches exist before the first real window (the first window of a
     fresh process took ~25 ms instead of ~7 at 51.2 kHz: the first second's alerts were the late ones)."""
-    from monitor.pipeline import warm_up
+    from monitor.analysis.pipeline import warm_up
 
     warm_up()
     rng = np.random.default_rng(0)

@@ -593,7 +593,7 @@ def diagnose_signal(
     provenance : dict, optional
         Where the data came from (file, channel, ...), copied into the result.
     spectrum : ndarray, shape (n//2 + 1,), optional
-        ``scipy.fft.rfft(x − mean(x))`` if the caller has it (`monitor.pipeline` shares it with the
+        ``scipy.fft.rfft(x − mean(x))`` if the caller has it (`monitor.analysis.pipeline` shares it with the
         window's condition values); computed otherwise.
 
     Raises

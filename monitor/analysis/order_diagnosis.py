@@ -422,7 +422,7 @@ def diagnose_auto(x: np.ndarray, fs: float, geometry: BearingGeometry, shaft_hz:
     `monitor.analysis.diagnosis.diagnose_signal` runs exactly as it would without this function, at ``shaft_hz``
     (or the tacho's mean speed when no speed is given); ``provenance["speed_check"]`` records the check.
     ``constant_path(x, fs, geometry, shaft_hz, provenance=...)`` replaces `diagnose_signal` there (the CLI
-    passes the fused analysis of `monitor.pipeline`; its models know constant-speed records only).
+    passes the fused analysis of `monitor.analysis.pipeline`; its models know constant-speed records only).
     """
     x = np.asarray(x, dtype=float)
     prov = dict(provenance or {})

@@ -3,7 +3,7 @@
 The same window as the diagnosis suite (`monitor.benchmarks.diagnosis.window`), interleaved, median of
 repeats. Figures: ``features_ms_51k2`` (`monitor.dsp.features.extract_features`, resampling to 12 kHz
 included), ``fused_diagnosis_ms_51k2`` (`monitor.analysis.fusion.fused_diagnosis` with the shipped classifier
-artifact and RSM bundle loaded once, as `monitor.pipeline` does; DESIGN.md's ≤ 5 ms target is for this
+artifact and RSM bundle loaded once, as `monitor.analysis.pipeline` does; DESIGN.md's ≤ 5 ms target is for this
 full path; on this 6205 window the RSM abstains: another bearing), and ``fusion_vs_envelope``,
 its ratio to the envelope-only verdict in the same run; ``fused_diagnosis_ms_rig_25k6``, the same on a
 rig window where the response surfaces apply too (the replay benchmark's window).
@@ -18,7 +18,7 @@ NAME = "fusion"
 
 
 def run(progress) -> dict[str, float]:
-    from monitor import pipeline
+    from monitor.analysis import pipeline
     from monitor.analysis.fusion import shipped_classifier, shipped_rsm
     from monitor.benchmarks.diagnosis import FS, SHAFT_HZ, window
     from monitor.dsp.features import extract_features

@@ -209,7 +209,7 @@ def _zenoh_gateway(endpoint: str, channels: int, recordings: str, **sections):
 
 def _envelope_only(samples, fs, geometry, shaft_hz, *, provenance=None):
     """The envelope part of the pipeline alone (module-level: worker processes must import it)."""
-    from monitor.pipeline import analyse_window
+    from monitor.analysis.pipeline import analyse_window
 
     return analyse_window(samples, fs, geometry, shaft_hz, parts=("envelope",), provenance=provenance)
 

@@ -35,7 +35,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 def run_synthetic(args: argparse.Namespace) -> int:
     """Score the verdict on a synthetic set: per class, false alarms, and by SNR (simulator.signals)."""
     from monitor.analysis.diagnosis import diagnose_signal
-    from monitor.pipeline import analyse_window
+    from monitor.analysis.pipeline import analyse_window
     from simulator import InputError
     from simulator.signals import FAULTS, synthetic_case
 
@@ -90,7 +90,7 @@ def required(label: str, fault_size_in: str) -> bool:
 
 def run(args: argparse.Namespace) -> int:
     from monitor.analysis.diagnosis import diagnose_signal
-    from monitor.pipeline import analyse_window
+    from monitor.analysis.pipeline import analyse_window
     from monitor.readers import read_manifest, read_recording
     from simulator import InputError, lookup_bearing
 

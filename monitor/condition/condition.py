@@ -146,7 +146,7 @@ def measure(samples: np.ndarray, fs: float, units: str, shaft_hz: float, iso: Is
     fs : sample rate in Hz
     shaft_hz : the window's shaft speed (selects the ISO 20816-3 §4.3 measurement band)
     iso : machine group and support, or None (no zone)
-    spectrum : ``rfft(samples − mean(samples))`` if the caller has it (the diagnosis's: `monitor.pipeline`)
+    spectrum : ``rfft(samples − mean(samples))`` if the caller has it (the diagnosis's: `monitor.analysis.pipeline`)
 
     Returns ``{"overall_rms", "velocity_rms_mm_s", "velocity_band_hz", "iso20816"?}``; the velocity is NaN
     (and no zone) when the window is too short or the band lies above Nyquist.

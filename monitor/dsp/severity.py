@@ -73,7 +73,7 @@ def velocity_rms(accel_m_s2: np.ndarray, fs: float, *, band_hz: tuple[float, flo
 
     Integration in the frequency domain, V(f) = A(f) / (j·2πf) for f inside the band and 0 outside (an
     ideal band-pass), with the r.m.s. by Parseval's theorem over the one-sided spectrum. ``spectrum``:
-    ``rfft(a − mean(a))`` in m/s² if the caller has it (the diagnosis's, `monitor.pipeline`).
+    ``rfft(a − mean(a))`` in m/s² if the caller has it (the diagnosis's, `monitor.analysis.pipeline`).
     """
     a = np.asarray(accel_m_s2, dtype=float)
     if a.ndim != 1 or a.size < 16:

@@ -90,7 +90,7 @@ def test_shipped_model_bit_identical_row_by_row(shipped, rows, compiled, monkeyp
 
 
 def test_the_loaded_model_runs_the_warmed_kernels(shipped, rows):
-    """Loading warms the kernels (`monitor.pipeline.warm_up` loads the shipped classifier): the first
+    """Loading warms the kernels (`monitor.analysis.pipeline.warm_up` loads the shipped classifier): the first
     window compiles nothing (no new signature), and the model's member_proba is the fast path's."""
     kernels = artifacts._KERNELS.get()
     assert kernels is not False

@@ -208,7 +208,7 @@ def test_analyse_and_measure_shares_the_fft_and_changes_nothing():
     the same diagnosis and values as `analyse_window` and `measure` called apart (bit for bit in m/s²; in
     g the spectrum is scaled instead of the samples, equal to rounding)."""
     from monitor.condition.condition import Iso20816Spec, measure
-    from monitor.pipeline import analyse_and_measure, analyse_window
+    from monitor.analysis.pipeline import analyse_and_measure, analyse_window
     from simulator.defects import Defect
     from simulator.geometry import lookup_bearing
     from simulator.rig import Rig

@@ -52,7 +52,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, ValidationIn
 from pydantic_settings import BaseSettings, PydanticBaseSettingsSource, SettingsConfigDict, SettingsError
 
 from monitor import keys
-from monitor.alerts import AlertPolicy
+from monitor.condition.alerts import AlertPolicy
 from monitor.condition.condition import Iso20816Spec, OperatingStateSpec, check_operating_states
 from simulator.errors import InputError
 

@@ -39,7 +39,7 @@ from typing import Any, Callable
 import numpy as np
 
 from monitor import keys, wire
-from monitor.alerts import Alert, AlertEngine, iso_time, verdict_from_diagnosis
+from monitor.condition.alerts import Alert, AlertEngine, iso_time, verdict_from_diagnosis
 from monitor.condition.condition import ConditionMonitor, diagnosis_values, measure
 from monitor.config import BearingSection, GatewayConfig
 from monitor.sensorhealth import SensorHealth

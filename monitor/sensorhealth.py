@@ -24,7 +24,7 @@ import time
 from dataclasses import dataclass
 
 from monitor import keys
-from monitor.alerts import Alert, AlertPolicy, iso_time
+from monitor.condition.alerts import Alert, AlertPolicy, iso_time
 
 SENSOR_FAULT = "sensor_fault"
 

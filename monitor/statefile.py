@@ -39,7 +39,7 @@ from pathlib import Path
 from typing import Any
 
 from monitor import keys
-from monitor.alerts import iso_time, time_ns_of
+from monitor.condition.alerts import iso_time, time_ns_of
 from simulator.errors import InputError
 
 log = logging.getLogger("bearing_monitor.state")

@@ -37,7 +37,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
 from monitor import keys
-from monitor.alerts import Alert, AlertPolicy, iso_time, time_ns_of
+from monitor.condition.alerts import Alert, AlertPolicy, iso_time, time_ns_of
 from monitor.dsp.severity import iso20816_zone, measurement_band, velocity_rms
 from monitor.limits import Limit, baseline_statistics, learn_limit
 from monitor.trends import TrendStore
@@ -197,7 +197,7 @@ def _origin_fields(origin: dict[str, Any]) -> dict[str, Any]:
 
 
 class _LimitMachine:
-    """ok → warning → alarm of one quantity of one bearing, the persistence rule of `monitor.alerts`."""
+    """ok → warning → alarm of one quantity of one bearing, the persistence rule of `monitor.condition.alerts`."""
 
     def __init__(self, policy: AlertPolicy) -> None:
         self.policy = policy

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from monitor import keys, wire
-from monitor.alerts import iso_time
+from monitor.condition.alerts import iso_time
 from monitor.cli import main
 from monitor.analysis.diagnosis import diagnose_signal
 from monitor.dsp.block import Block

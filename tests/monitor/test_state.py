@@ -305,7 +305,7 @@ def test_any_damage_inside_a_state_file_is_logged_never_raised(first, tmp_path):
     import copy
 
     from monitor import statefile
-    from monitor.alerts import WindowVerdict
+    from monitor.condition.alerts import WindowVerdict
     from monitor.cli.status import limit_origin
 
     base = json.loads((first["dir"] / "bearing-monitor-state.json").read_text())

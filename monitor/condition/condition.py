@@ -15,7 +15,7 @@ diagnosis already computed for it:
 
 Limits: each bearing has operating states (shaft-speed bands); each state has upper limits on named
 quantities, set (``warning``, ``alarm``) or learned from the first ``baseline_windows`` windows seen in that
-state (`monitor.limits.learn_limit`: median + k·1.4826·MAD). A per-quantity state machine gives them the
+state (`monitor.condition.limits.learn_limit`: median + k·1.4826·MAD). A per-quantity state machine gives them the
 persistence and hysteresis of the alert policy (``raise_windows`` consecutive windows to go up,
 ``clear_windows`` below the lowered clear thresholds to come down) and produces `Alert` s with fault
 ``limit:<quantity>``. Outside every operating state, and in a window the diagnosis calls ``unknown``
@@ -39,7 +39,7 @@ from pydantic import BaseModel, ConfigDict, Field, field_validator, model_valida
 from monitor import keys
 from monitor.condition.alerts import Alert, AlertPolicy, iso_time, time_ns_of
 from monitor.dsp.severity import iso20816_zone, measurement_band, velocity_rms
-from monitor.limits import Limit, baseline_statistics, learn_limit
+from monitor.condition.limits import Limit, baseline_statistics, learn_limit
 from monitor.trends import TrendStore
 
 log = logging.getLogger("bearing_monitor.condition")

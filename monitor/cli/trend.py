@@ -3,7 +3,7 @@
 The daemon records every window's diagnosis as JSON on ``plant/<site>/<machine>/<bearing>/diagnosis``
 (`monitor.daemon`: the `Diagnosis` fields plus ``bearing``, ``machine``, ``site``, ``axis``,
 ``window_start_ns``, ``window_end_ns``) and its alerts on ``.../alert``. This command reads them back
-(`monitor.recording.RecordingReader`), builds one trend per bearing and axis (`monitor.trends.TrendStore`)
+(`monitor.recording.RecordingReader`), builds one trend per bearing and axis (`monitor.condition.trends.TrendStore`)
 of:
 
 - ``overall_rms``: RMS of the window's raw samples, from the recorded raw blocks of the window's key
@@ -109,7 +109,7 @@ def collect(path: str, bearing: str | None = None) -> dict[str, Any]:
     import json
 
     from monitor.recording import KIND_JSON, RecordingReader
-    from monitor.trends import TrendStore
+    from monitor.condition.trends import TrendStore
 
     reader = RecordingReader(path)
     topics = reader.topics()

@@ -21,7 +21,7 @@ persistence and hysteresis of the alert policy (``raise_windows`` consecutive wi
 ``limit:<quantity>``. Outside every operating state, and in a window the diagnosis calls ``unknown``
 (flat/clipped sensor), nothing is judged: no vote.
 
-Trends: a bounded `monitor.trends.TrendStore` per bearing (its first axis, the last `TREND_POINTS`
+Trends: a bounded `monitor.condition.trends.TrendStore` per bearing (its first axis, the last `TREND_POINTS`
 windows), answered on ``plant/<site>/<machine>/<bearing>/trend`` with the last `TREND_ANSWER_POINTS` of each
 quantity and its growth over all kept points.
 """
@@ -40,7 +40,7 @@ from monitor import keys
 from monitor.condition.alerts import Alert, AlertPolicy, iso_time, time_ns_of
 from monitor.dsp.severity import iso20816_zone, measurement_band, velocity_rms
 from monitor.condition.limits import Limit, baseline_statistics, learn_limit
-from monitor.trends import TrendStore
+from monitor.condition.trends import TrendStore
 
 log = logging.getLogger("bearing_monitor.condition")
 

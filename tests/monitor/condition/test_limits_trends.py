@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 
 from monitor.condition.limits import Limit, LimitSet, OperatingState, learn_limit
-from monitor.trends import NS_PER_DAY, TrendStore
+from monitor.condition.trends import NS_PER_DAY, TrendStore
 from simulator.errors import InputError
 
 

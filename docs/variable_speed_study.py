@@ -70,7 +70,7 @@ def speed_and_runups():
 
 
 def cwru(root=Path("/work/shared/data/cwru")):
-    from monitor.readers import read_recording
+    from monitor.io.readers import read_recording
 
     if not (root / "manifest.csv").exists():
         return

@@ -28,7 +28,7 @@ def run(args: argparse.Namespace) -> int:
     from monitor.cli._output import print_json, table
     from monitor.cli.diagnose import summary
     from monitor.analysis.diagnosis import diagnose_signal
-    from monitor.readers import read_recording
+    from monitor.io.readers import read_recording
     from simulator import lookup_bearing
 
     rows, out = [], []

@@ -36,7 +36,7 @@ def run(args: argparse.Namespace) -> int:
     from monitor.cli.freqs import resolve_geometry, shaft_hz_from
     from monitor.analysis.order_diagnosis import diagnose_auto
     from monitor.analysis.pipeline import analyse_window
-    from monitor.readers import read_recording
+    from monitor.io.readers import read_recording
     from simulator import InputError
 
     rec = read_recording(args.path, args.channel, args.fs)

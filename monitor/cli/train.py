@@ -81,7 +81,7 @@ def data_spec(spec: str, default_bearing: str) -> tuple[Path, str]:
 def load_manifest(root: Path, bearing: str, *, prog=progress) -> list:
     """The recordings of ``root/manifest.csv`` as `models.training.Recording` (one per file, group = file)."""
     from models.training import Recording
-    from monitor.readers import read_manifest, read_recording
+    from monitor.io.readers import read_manifest, read_recording
     from simulator import lookup_bearing
 
     geometry = lookup_bearing(bearing)

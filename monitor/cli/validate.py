@@ -91,7 +91,7 @@ def required(label: str, fault_size_in: str) -> bool:
 def run(args: argparse.Namespace) -> int:
     from monitor.analysis.diagnosis import diagnose_signal
     from monitor.analysis.pipeline import analyse_window
-    from monitor.readers import read_manifest, read_recording
+    from monitor.io.readers import read_manifest, read_recording
     from simulator import InputError, lookup_bearing
 
     if args.synthetic is not None:

@@ -158,7 +158,7 @@ def file_section(path: str | Path, *, geometry, shaft_hz: float | None, fs: floa
     """Diagnose one channel of a file `diagnose` reads and gather what the report shows."""
     from monitor.analysis.diagnosis import DiagnosisConfig, analyse
     from monitor.analysis.pipeline import analyse_window
-    from monitor.readers import read_recording
+    from monitor.io.readers import read_recording
     from simulator.errors import InputError
 
     rec = read_recording(path, channel=channel, fs=fs)

@@ -181,7 +181,7 @@ def test_mcap_file_reader_for_diagnose(tmp_path):
     """`read_recording` (the `diagnose` readers) reads our recordings: channel by dotted id or index,
     fs from the blocks, bearing and fixed speed from the metadata record."""
     from monitor.config import load_config
-    from monitor.readers import read_recording
+    from monitor.io.readers import read_recording
 
     cfg = load_config(data={"gateway": {"site": "site1"}, "transport": {"kind": "virtual"},
                             "bearings": [{"id": "de", "machine": "pump3", "geometry": "6205", "axes": ["x", "y"],

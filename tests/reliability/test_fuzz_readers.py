@@ -1,4 +1,4 @@
-"""Fuzzing (hypothesis) of every file reader: `monitor.readers.read_recording` for .wav .csv .npy .npz .mat
+"""Fuzzing (hypothesis) of every file reader: `monitor.io.readers.read_recording` for .wav .csv .npy .npz .mat
 .mcap, and the MCAP `RecordingReader` and `salvage`. Inputs are arbitrary bytes and valid files with bytes
 flipped, inserted or cut. Each input either reads into a valid recording or is refused with an
 `InputError` (one line, what the CLI prints); no other exception, no hang."""
@@ -12,7 +12,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from monitor import wire
-from monitor.readers import read_recording
+from monitor.io.readers import read_recording
 from monitor.recording import Recorder, RecordingReader, salvage
 from simulator.errors import InputError
 

@@ -3,7 +3,7 @@ import pytest
 
 from monitor.cli.demo import sample_paths
 from monitor.analysis.diagnosis import diagnose_signal
-from monitor.readers import read_recording
+from monitor.io.readers import read_recording
 from simulator import lookup_bearing
 
 EXPECTED = {

@@ -188,7 +188,7 @@ def test_shipped_artifacts_by_default_on_a_bundled_sample():
     # classifier was trained on the full CWRU files; docs/classifiers.md has the held-out figures.
     from pathlib import Path
 
-    from monitor.readers import read_recording
+    from monitor.io.readers import read_recording
     from simulator.geometry import lookup_bearing
 
     path = Path(__file__).resolve().parents[3] / "monitor" / "samples" / "cwru_ir007_1hp.npz"
@@ -239,7 +239,7 @@ def test_the_shipped_classifier_knows_what_it_has_not_seen():
 
     from monitor.analysis.diagnosis import DiagnosisConfig, analyse
     from monitor.analysis.fusion import shipped_classifier
-    from monitor.readers import read_recording
+    from monitor.io.readers import read_recording
     from simulator.geometry import lookup_bearing
 
     ca = shipped_classifier()

@@ -136,7 +136,7 @@ def test_auto_leaves_a_cwru_record_unchanged():
     # A bundled CWRU excerpt (Case Western Reserve University Bearing Data Center), constant speed, no tacho:
     # the tacholess check must not move it off the validated constant-speed path.
     from monitor.cli.demo import sample_paths
-    from monitor.readers import read_recording
+    from monitor.io.readers import read_recording
 
     s = read_recording({p.name: p for p in sample_paths()}["cwru_ir007_1hp.npz"])
     g = lookup_bearing("6205")

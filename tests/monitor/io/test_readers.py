@@ -4,7 +4,7 @@ import pytest
 from scipy import io as sio
 from scipy.io import wavfile
 
-from monitor.readers import READERS, read_recording, register_reader
+from monitor.io.readers import READERS, read_recording, register_reader
 from simulator.errors import InputError
 
 FS = 12000.0
@@ -132,7 +132,7 @@ def test_bad_files(tmp_path):
 
 
 def test_registry_accepts_a_new_format(tmp_path):
-    from monitor.readers import Recording
+    from monitor.io.readers import Recording
 
     @register_reader(".fake")
     def read_fake(path, channel, fs):

@@ -1,0 +1,11 @@
+"""Files: vibration recordings read from disk, and the MCAP recording (write, read, salvage).
+
+* `readers` — a registry of readers by file extension (.wav .csv .npy .mat .mcap) → `Recording`; a new file
+  format is one `register_reader` here;
+* `recording` — MCAP: `Recorder` (segments, crash-safe flushes, retention, salvage after SIGKILL),
+  `RecordingReader`, `load_signal`.
+
+May import: `simulator`, `monitor.dsp` (the `Block` type) and the shared vocabulary at the top of `monitor`
+(`keys`, `wire`). Never the gateway (a reader never imports the daemon), the analysis, the transports,
+report or cli. Checked by tests/test_architecture.py.
+"""

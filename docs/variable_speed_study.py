@@ -98,7 +98,7 @@ def growing_defect(days=30, baseline=20, rpm=3000.0, noise=1.0, record_dir=None)
 
     recorder = None
     if record_dir is not None:
-        from monitor.recording import Recorder
+        from monitor.io.recording import Recorder
 
         recorder = Recorder(record_dir, metadata={"site": "lab", "study": "growing inner-race spall"})
 

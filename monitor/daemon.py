@@ -281,7 +281,7 @@ class Daemon:
         """Open the recorder (fail fast), start the threads; the transport opens (and re-opens) in ingest."""
         cfg = self.config
         if cfg.recording.enabled:
-            from monitor.recording import Recorder
+            from monitor.io.recording import Recorder
 
             r = cfg.recording
             try:

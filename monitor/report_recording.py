@@ -17,7 +17,7 @@ from monitor.report.report import BearingSection
 
 def recording_sections(path: str | Path, progress: Callable[[str], None] = lambda m: None) -> tuple[list[BearingSection], str]:
     from monitor.analysis.diagnosis import Diagnosis, DiagnosisConfig, analyse
-    from monitor.recording import RecordingError, RecordingReader, load_signal
+    from monitor.io.recording import RecordingError, RecordingReader, load_signal
     from simulator import lookup_bearing, parse_geometry
     from simulator.errors import InputError
 

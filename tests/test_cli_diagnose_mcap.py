@@ -8,7 +8,7 @@ import numpy as np
 
 from monitor import keys, wire
 from monitor.dsp.block import Block
-from monitor.recording import Recorder
+from monitor.io.recording import Recorder
 
 EXE = Path(sys.executable).with_name("bearing-monitor")
 SAMPLE = Path(__file__).resolve().parents[1] / "monitor" / "samples" / "cwru_ir007_1hp.npz"

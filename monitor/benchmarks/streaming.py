@@ -144,7 +144,7 @@ def _ingest_rate(progress) -> float:
             "limits": {"analysis_queue_windows": 1}, "recording": {"directory": tmp}}, environ={})
         d = Daemon(cfg, analyse=lambda *a, **k: None)  # windows are cut and queued, not analysed
         d.recorder = None
-        from monitor.recording import Recorder
+        from monitor.io.recording import Recorder
 
         d.recorder = Recorder(tmp, metadata=cfg.recording_metadata())
         rng = np.random.default_rng(1)
@@ -186,7 +186,7 @@ def _ingest_live(progress) -> dict[str, float]:
         time.sleep(0.5)
         s = d.status()
         d.stop()
-        recorded = sum(1 for _ in __import__("monitor.recording", fromlist=["x"]).RecordingReader(tmp)
+        recorded = sum(1 for _ in __import__("monitor.io.recording", fromlist=["x"]).RecordingReader(tmp)
                        .iter_messages(kinds=["raw"]))
     sent = channels * seconds * 10
     progress(f"live ingest: {channels} ch x 51.2 kHz for {seconds} s: {s['blocks_in']}/{sent} blocks in, "
@@ -249,7 +249,7 @@ def _replay(progress, analyse=None, label="fused", workers: int | None = None) -
     from monitor.cli.replay import default_workers, replay_config
     from monitor.config import load_config
     from monitor.daemon import Daemon
-    from monitor.recording import Recorder
+    from monitor.io.recording import Recorder
     from simulator.defects import Defect
     from simulator.rig import Rig
 

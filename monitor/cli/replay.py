@@ -39,7 +39,7 @@ def default_workers() -> int:
 
 def replay_config(path: str, speed) -> dict:
     """Gateway configuration from a recording's metadata record."""
-    from monitor.recording import RecordingReader
+    from monitor.io.recording import RecordingReader
     from simulator.errors import InputError
 
     meta = RecordingReader(path).metadata()

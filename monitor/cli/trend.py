@@ -3,7 +3,7 @@
 The daemon records every window's diagnosis as JSON on ``plant/<site>/<machine>/<bearing>/diagnosis``
 (`monitor.daemon`: the `Diagnosis` fields plus ``bearing``, ``machine``, ``site``, ``axis``,
 ``window_start_ns``, ``window_end_ns``) and its alerts on ``.../alert``. This command reads them back
-(`monitor.recording.RecordingReader`), builds one trend per bearing and axis (`monitor.condition.trends.TrendStore`)
+(`monitor.io.recording.RecordingReader`), builds one trend per bearing and axis (`monitor.condition.trends.TrendStore`)
 of:
 
 - ``overall_rms``: RMS of the window's raw samples, from the recorded raw blocks of the window's key
@@ -81,7 +81,7 @@ def _block_energy(reader) -> dict[str, list[tuple[int, int, float, int]]]:
     import numpy as np
 
     from monitor import wire
-    from monitor.recording import KIND_RAW
+    from monitor.io.recording import KIND_RAW
 
     out: dict[str, list[tuple[int, int, float, int]]] = {}
     for m in reader.iter_messages(kinds=[KIND_RAW]):
@@ -108,7 +108,7 @@ def collect(path: str, bearing: str | None = None) -> dict[str, Any]:
     """Read a recording: per trend id (``machine/bearing/axis``) the TrendStore points and the alerts."""
     import json
 
-    from monitor.recording import KIND_JSON, RecordingReader
+    from monitor.io.recording import KIND_JSON, RecordingReader
     from monitor.condition.trends import TrendStore
 
     reader = RecordingReader(path)

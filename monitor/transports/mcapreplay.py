@@ -37,7 +37,7 @@ class McapReplayTransport(Transport):
     options: McapReplayOptions
 
     def _open(self) -> None:
-        from monitor.recording import RecordingReader
+        from monitor.io.recording import RecordingReader
 
         self.reader = RecordingReader(self.options.path)
         self._exprs: list[str] = []

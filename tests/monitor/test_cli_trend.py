@@ -18,7 +18,7 @@ from monitor.condition.alerts import iso_time
 from monitor.cli import main
 from monitor.analysis.diagnosis import diagnose_signal
 from monitor.dsp.block import Block
-from monitor.recording import Recorder
+from monitor.io.recording import Recorder
 from simulator.geometry import lookup_bearing
 from simulator.kinematics import defect_frequencies
 

@@ -11,7 +11,7 @@ import pytest
 from monitor import wire
 from monitor.config import load_config
 from monitor.daemon import Daemon, WindowBuffer
-from monitor.recording import RecordingReader
+from monitor.io.recording import RecordingReader
 from monitor.transports import make_transport
 from testkit import wait_for
 # The stand-in analysis lives in tests/worker_analyses.py: spawned worker processes import it by name.

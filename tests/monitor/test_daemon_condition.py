@@ -20,7 +20,7 @@ from monitor.condition.condition import QUANTITIES
 from monitor.config import ConfigError, load_config
 from monitor.daemon import Daemon
 from monitor.condition.limits import learn_limit
-from monitor.recording import RecordingReader
+from monitor.io.recording import RecordingReader
 from monitor.transports import make_transport
 from testkit import wait_for
 

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import pytest
 
-from monitor.recording import RecordingReader
+from monitor.io.recording import RecordingReader
 from testkit import wait_file, wait_for
 
 BIN = [sys.executable, "-c", "import sys; from monitor.cli import main; sys.exit(main(sys.argv[1:]))"]

@@ -13,7 +13,7 @@ from hypothesis import strategies as st
 
 from monitor import wire
 from monitor.io.readers import read_recording
-from monitor.recording import Recorder, RecordingReader, salvage
+from monitor.io.recording import Recorder, RecordingReader, salvage
 from simulator.errors import InputError
 
 # A damaged WAV whose data ends early is read up to its end, with scipy's warning: fine for these tests.

@@ -14,10 +14,10 @@ from pathlib import Path
 
 import pytest
 
-import monitor.recording as recording
+import monitor.io.recording as recording
 from monitor import wire
 from monitor.daemon import Daemon
-from monitor.recording import RecordingReader
+from monitor.io.recording import RecordingReader
 from monitor.transports import make_transport
 
 from reliability_helpers import KEY, Events, gateway, noise_block, wait_for

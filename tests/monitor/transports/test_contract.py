@@ -49,7 +49,7 @@ def can_virtual_link(tmp_path):
 @contextlib.contextmanager
 def mcap_link(tmp_path):
     """'Sending' records into an MCAP file; the receiver is the replay transport opened on it afterwards."""
-    from monitor.recording import Recorder
+    from monitor.io.recording import Recorder
 
     rec = Recorder(tmp_path / "rec", metadata={"test": "contract"})
     sent = []
@@ -259,7 +259,7 @@ def test_an_ended_replay_returns_at_once(tmp_path):
     every replay, and for ever without one)."""
     import threading
 
-    from monitor.recording import Recorder
+    from monitor.io.recording import Recorder
 
     with Recorder(tmp_path / "rec", metadata={"test": "ended"}) as rec:
         rec.write_raw(KEY_X, payload(0))

@@ -13,7 +13,7 @@ import pytest
 from pydantic import BaseModel
 
 from monitor import wire
-from monitor.recording import (
+from monitor.io.recording import (
     RAW_MESSAGE_ENCODING,
     Recorder,
     RecordingReader,
@@ -101,7 +101,7 @@ RECORDER_SCRIPT = r"""
 import sys, time, numpy as np
 sys.path.insert(0, sys.argv[2])
 from monitor import wire
-from monitor.recording import Recorder
+from monitor.io.recording import Recorder
 rec = Recorder(sys.argv[1], metadata={"who": "killed"}, flush_interval_s=1.0)
 fs, n, t0 = 25600.0, 1024, 1_700_000_000_000_000_000
 seq = 0
@@ -115,7 +115,7 @@ while True:
 
 
 def test_sigkill_mid_recording_is_salvaged_losing_at_most_one_flush_interval(tmp_path):
-    repo = str(Path(__file__).resolve().parents[2])
+    repo = str(Path(__file__).resolve().parents[3])
     proc = subprocess.Popen([sys.executable, "-c", RECORDER_SCRIPT, str(tmp_path), repo],
                             stdout=subprocess.PIPE, text=True)
     said = -1

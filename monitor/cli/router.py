@@ -32,7 +32,7 @@ def router_config(args: argparse.Namespace):
 
     import zenoh
 
-    from monitor.zenoh_security import site_acl, tls_link_config
+    from monitor.transports.zenoh_security import site_acl, tls_link_config
     from simulator.errors import InputError
 
     cfg = zenoh.Config()

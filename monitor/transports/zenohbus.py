@@ -48,7 +48,7 @@ _RECEIVER_JOIN_S = 5.0
 
 
 class ZenohTls(TransportOptions):
-    """TLS of a zenoh session (`monitor.zenoh_security.tls_link_config`): PEM files, checked at start-up."""
+    """TLS of a zenoh session (`monitor.transports.zenoh_security.tls_link_config`): PEM files, checked at start-up."""
 
     ca: str = Field(..., min_length=1, description="CA certificate both ends trust (PEM)")
     cert: str | None = Field(None, description="this end's certificate (PEM); needed with mutual TLS or to listen")
@@ -58,7 +58,7 @@ class ZenohTls(TransportOptions):
 
     def link_config(self, *, listen: bool, connect: bool) -> dict:
         """The ``transport/link/tls`` object; certificates for the listening and/or the connecting side."""
-        from monitor.zenoh_security import tls_link_config
+        from monitor.transports.zenoh_security import tls_link_config
 
         out: dict = {}
         for side, wanted in (("listen", listen), ("connect", connect or not listen)):

@@ -10,7 +10,7 @@ end. This module only turns our configuration into zenoh's keys:
   and declare liveliness and queryables only under its own site's keys ``plant/<site>/**``; subscribers may
   only read (declare subscribers, send queries, receive puts and replies).
 
-Checked on loopback (tests/monitor/test_zenoh_security.py): a client without a certificate from the CA is
+Checked on loopback (tests/monitor/transports/test_zenoh_security.py): a client without a certificate from the CA is
 refused at open; a gateway's put outside its site is dropped by the router.
 """
 from __future__ import annotations

@@ -12,7 +12,7 @@ import pytest
 
 zenoh = pytest.importorskip("zenoh")
 
-from monitor.zenoh_security import site_acl, tls_link_config  # noqa: E402
+from monitor.transports.zenoh_security import site_acl, tls_link_config  # noqa: E402
 from testkit import make_pki  # noqa: E402
 from simulator.errors import InputError  # noqa: E402
 

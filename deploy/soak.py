@@ -50,7 +50,7 @@ BEARINGS = [  # (bearing id, rig defects, expected alarm fault or None)
     ("ir1", "inner", "inner_race"), ("ir2", "inner", "inner_race"),
     ("ba1", "ball", "ball"), ("ba2", "ball", "ball"),
     # Healthy rig bearings: the envelope diagnosis reads their varying-compliance lines (Nb*FTF = BPFO) as
-    # outer race (the known limitation xfailed in tests/monitor/test_end_to_end.py): reported, not expected.
+    # outer race (the known limitation xfailed in tests/monitor/gateway/test_end_to_end.py): reported, not expected.
     ("ok1", "none", None), ("ok2", "none", None),
 ]
 FAULT_KEY = f"plant/{SITE}/bench/probe/accel/x"

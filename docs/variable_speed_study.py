@@ -154,7 +154,7 @@ def growing_defect(days=30, baseline=20, rpm=3000.0, noise=1.0, record_dir=None)
 
 
 def _record(recorder, x, d, day):
-    """One window as the daemon records it: raw block + diagnosis message (monitor.daemon)."""
+    """One window as the daemon records it: raw block + diagnosis message (monitor.gateway.daemon)."""
     from monitor import keys, wire
     from monitor.condition.alerts import iso_time
     from monitor.dsp.block import Block

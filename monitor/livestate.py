@@ -16,7 +16,7 @@ MAX_POINTS = 1500
 
 
 class LiveState:
-    """Builds snapshots of a `monitor.daemon.Daemon` for `monitor.livepage.LivePage`."""
+    """Builds snapshots of a `monitor.gateway.daemon.Daemon` for `monitor.livepage.LivePage`."""
 
     def __init__(self, daemon) -> None:
         self.daemon = daemon

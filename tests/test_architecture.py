@@ -110,11 +110,11 @@ def test_no_import_cycles():
 
 def test_checker_detects_a_violation(tmp_path):
     """The checker itself must be able to fail: a simulator module importing monitor is flagged."""
-    assert layer("monitor.daemon") > layer("models") > layer("monitor.dsp.envelope") > layer("simulator.rig")
+    assert layer("monitor.gateway.daemon") > layer("models") > layer("monitor.dsp.envelope") > layer("simulator.rig")
     src = tmp_path / "x.py"
-    src.write_text("from monitor.daemon import run\nimport models.rsm\n")
-    found = imports_of("simulator.x", src, {"monitor.daemon", "models.rsm", "simulator.x"})
-    assert found == {"monitor.daemon", "models.rsm"}
+    src.write_text("from monitor.gateway.daemon import run\nimport models.rsm\n")
+    found = imports_of("simulator.x", src, {"monitor.gateway.daemon", "models.rsm", "simulator.x"})
+    assert found == {"monitor.gateway.daemon", "models.rsm"}
 
 
 def third_party_imports(path: Path) -> set[str]:

@@ -133,7 +133,7 @@ def _ingest_rate(progress) -> float:
 
     from monitor import wire
     from monitor.config import load_config
-    from monitor.daemon import Daemon
+    from monitor.gateway.daemon import Daemon
 
     channels = 64
     with tempfile.TemporaryDirectory() as tmp:
@@ -172,7 +172,7 @@ def _ingest_live(progress) -> dict[str, float]:
     """64 channels at 51.2 kHz for 4 s, paced in real time by another process, into a recording daemon
     running the real analysis: every block must arrive and be recorded (analysis windows may be dropped
     under overload, and are counted)."""
-    from monitor.daemon import Daemon
+    from monitor.gateway.daemon import Daemon
 
     channels, seconds = 64, 4
     ep = f"tcp/127.0.0.1:{_free_port()}"
@@ -217,7 +217,7 @@ def _envelope_only(samples, fs, geometry, shaft_hz, *, provenance=None):
 def _latency(progress, analyse=None, label="fused") -> float:
     import numpy as np
 
-    from monitor.daemon import Daemon
+    from monitor.gateway.daemon import Daemon
 
     channels, seconds = 16, 6
     ep = f"tcp/127.0.0.1:{_free_port()}"
@@ -248,7 +248,7 @@ def _replay(progress, analyse=None, label="fused", workers: int | None = None) -
     from monitor import wire
     from monitor.cli.replay import default_workers, replay_config
     from monitor.config import load_config
-    from monitor.daemon import Daemon
+    from monitor.gateway.daemon import Daemon
     from monitor.io.recording import Recorder
     from simulator.defects import Defect
     from simulator.rig import Rig

@@ -64,7 +64,7 @@ def run(args: argparse.Namespace) -> int:
 
     from monitor.cli._stream import print_event, zenoh_options
     from monitor.config import load_config
-    from monitor.daemon import Daemon
+    from monitor.gateway.daemon import Daemon
     from simulator.errors import InputError
 
     speed = args.speed

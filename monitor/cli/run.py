@@ -1,4 +1,4 @@
-"""`bearing-monitor run --config gateway.toml`: the gateway daemon (`monitor.daemon`).
+"""`bearing-monitor run --config gateway.toml`: the gateway daemon (`monitor.gateway.daemon`).
 
 ``--embedded`` is the default of `make run`: no external server, the virtual rig (one bearing with an
 outer-race spall at 5000 rpm, one healthy bearing) publishing over zenoh in peer mode on loopback, the
@@ -56,7 +56,7 @@ def run(args: argparse.Namespace) -> int:
 
     from monitor.cli._stream import print_event
     from monitor.config import load_config
-    from monitor.daemon import Daemon, run_until_signal
+    from monitor.gateway.daemon import Daemon, run_until_signal
     from monitor.service import setup_logging
     from simulator.errors import InputError
 

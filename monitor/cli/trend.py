@@ -1,7 +1,7 @@
 """`bearing-monitor trend FILE.mcap`: the trend of each bearing's diagnoses in a recording.
 
 The daemon records every window's diagnosis as JSON on ``plant/<site>/<machine>/<bearing>/diagnosis``
-(`monitor.daemon`: the `Diagnosis` fields plus ``bearing``, ``machine``, ``site``, ``axis``,
+(`monitor.gateway.daemon`: the `Diagnosis` fields plus ``bearing``, ``machine``, ``site``, ``axis``,
 ``window_start_ns``, ``window_end_ns``) and its alerts on ``.../alert``. This command reads them back
 (`monitor.io.recording.RecordingReader`), builds one trend per bearing and axis (`monitor.condition.trends.TrendStore`)
 of:

@@ -10,7 +10,7 @@ import pytest
 
 from monitor import wire
 from monitor.config import load_config
-from monitor.daemon import Daemon
+from monitor.gateway.daemon import Daemon
 from monitor.plots import FAMILY_COLOURS
 
 FS = 12_000.0

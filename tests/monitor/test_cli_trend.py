@@ -1,6 +1,6 @@
 """`bearing-monitor trend` on a recording written in the daemon's message shapes.
 
-The recording holds what `monitor.daemon` records: raw blocks on ``plant/<site>/<machine>/<bearing>/accel/x``,
+The recording holds what `monitor.gateway.daemon` records: raw blocks on ``plant/<site>/<machine>/<bearing>/accel/x``,
 a diagnosis per window on ``.../diagnosis`` (the `Diagnosis` JSON plus bearing, machine, site, axis, key,
 time, window_start_ns, window_end_ns) and an alert on ``.../alert``. The windows are a synthetic outer-race
 signal (BPFO impacts on a 3 kHz resonance) whose impact amplitude grows by 8 % a window; a second bearing

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from monitor import wire
-from monitor.daemon import Daemon
+from monitor.gateway.daemon import Daemon
 from monitor.transports import make_transport
 
 from reliability_helpers import BLOCK, FS, KEY, T0, Events, gateway, noise_block, wait_for

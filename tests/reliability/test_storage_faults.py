@@ -16,7 +16,7 @@ import pytest
 
 import monitor.io.recording as recording
 from monitor import wire
-from monitor.daemon import Daemon
+from monitor.gateway.daemon import Daemon
 from monitor.io.recording import RecordingReader
 from monitor.transports import make_transport
 

@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 from pydantic import BaseModel
 
-from monitor.daemon import Daemon
+from monitor.gateway.daemon import Daemon
 from monitor.transports import make_transport
 
 from reliability_helpers import BLOCK, FS, KEY, T0, Events, gateway, noise_block, wait_for

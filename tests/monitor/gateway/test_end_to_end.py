@@ -19,7 +19,7 @@ from monitor.io.recording import RecordingReader
 from testkit import wait_file, wait_for
 
 BIN = [sys.executable, "-c", "import sys; from monitor.cli import main; sys.exit(main(sys.argv[1:]))"]
-REPO = Path(__file__).resolve().parents[2]
+REPO = Path(__file__).resolve().parents[3]
 
 
 def free_port(kind=socket.SOCK_STREAM) -> int:

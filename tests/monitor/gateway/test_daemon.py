@@ -10,7 +10,7 @@ import pytest
 
 from monitor import wire
 from monitor.config import load_config
-from monitor.daemon import Daemon, WindowBuffer
+from monitor.gateway.daemon import Daemon, WindowBuffer
 from monitor.io.recording import RecordingReader
 from monitor.transports import make_transport
 from testkit import wait_for

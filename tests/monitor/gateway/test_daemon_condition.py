@@ -18,7 +18,7 @@ from pydantic import BaseModel
 from monitor import wire
 from monitor.condition.condition import QUANTITIES
 from monitor.config import ConfigError, load_config
-from monitor.daemon import Daemon
+from monitor.gateway.daemon import Daemon
 from monitor.condition.limits import learn_limit
 from monitor.io.recording import RecordingReader
 from monitor.transports import make_transport
@@ -190,7 +190,7 @@ def test_iso_zone_of_a_known_velocity_with_the_real_analysis(tmp_path):
     ], windows={"length_s": 0.5, "overlap": 0.0})
     a_g = 0.3
     blocks = [(f"plant/site1/pump3/{b}/accel/x", sine_block(s, a_g)) for s in range(20) for b in ("g2", "g1")]
-    from monitor.daemon import default_analyse
+    from monitor.gateway.daemon import default_analyse
 
     d, diags, bus, status = run(config, blocks, n_windows=4, analyse=default_analyse)
     expected = v_rms_mm_s(a_g * 9.80665)

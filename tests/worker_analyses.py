@@ -26,7 +26,7 @@ def rms_analyse(samples, fs, geometry, shaft_hz, *, provenance=None):
     return RmsDiagnosis(fault="healthy", confidence=0.95, severity="none", shaft_hz=shaft_hz, reason=f"rms {rms:.3f}")
 
 
-# For tests/monitor/test_workers.py (monitor.workers.WorkerPool): plain functions a worker can import.
+# For tests/monitor/gateway/test_workers.py (monitor.gateway.workers.WorkerPool): plain functions a worker can import.
 def pid_and_sum(values):
     """(the worker's pid, sum of values): which process answered, and that it computed."""
     import os

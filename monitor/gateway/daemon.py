@@ -260,7 +260,7 @@ class Daemon:
         self.publisher: Transport | None = None
         self._own_publisher = False
         self.recorder = None
-        self._pool = None  # monitor.workers.WorkerPool when limits.analysis_processes > 0
+        self._pool = None  # monitor.gateway.workers.WorkerPool when limits.analysis_processes > 0
         self._order_lock = threading.RLock()
         self._next_index: dict[str, int] = {}
         self._done: dict[str, dict[int, tuple]] = {}
@@ -305,7 +305,7 @@ class Daemon:
         workers = max(cfg.limits.analysis_workers, 2 * cfg.limits.analysis_processes)
         self._workers = workers
         if cfg.limits.analysis_processes:
-            from monitor.workers import WorkerPool
+            from monitor.gateway.workers import WorkerPool
 
             # Each process warms up before it takes a window (models, kernels, one window of each kind).
             self._pool = WorkerPool(cfg.limits.analysis_processes, workers, initializer=_warm_worker,
@@ -338,7 +338,7 @@ class Daemon:
         return self
 
     def _worker_restarted(self, exitcode) -> None:
-        """`monitor.workers.WorkerPool` replaced an analysis process that died or hung past
+        """`monitor.gateway.workers.WorkerPool` replaced an analysis process that died or hung past
         ``limits.analysis_timeout_s`` (its windows in flight are lost: raised, so counted in
         ``analysis_errors`` and released as failed)."""
         self.counters["worker_restarts"] += 1

@@ -1,4 +1,4 @@
-"""`monitor.workers.WorkerPool`, the daemon's analysis processes, with real spawned processes: calls and
+"""`monitor.gateway.workers.WorkerPool`, the daemon's analysis processes, with real spawned processes: calls and
 their errors come back to the caller, a process that dies is replaced (the call it held is lost, the next
 ones are answered), a process that cannot warm up fails the start, close() ends them all."""
 from __future__ import annotations
@@ -12,8 +12,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from monitor import workers
-from monitor.workers import WorkerLost, WorkerPool
+from monitor.gateway import workers
+from monitor.gateway.workers import WorkerLost, WorkerPool
 from simulator.errors import BearingMonitorError
 from testkit import wait_for
 from worker_analyses import (fail, hang, hang_deaf_to_sigterm, pid_and_sum, scale_in_place, slow, unpicklable_result,

@@ -57,7 +57,7 @@ def ep(port: int) -> str:
 
 def gateway_toml(tmp: Path, name: str, port: int, extra: bool = False) -> Path:
     """A gateway of two rig bearings (and ``extra``, the channel the rotating ``rig`` runs feed)."""
-    from monitor.config import config_toml
+    from monitor.gateway.config import config_toml
 
     bearings = [{"id": b, "machine": "rig", "geometry": "kankar2011", "axes": ["x"], "fs_hz": 25600,
                  "speed": {"source": "fixed", "rpm": 1800 if b == "extra" else 5000}}

@@ -139,7 +139,7 @@ def load_rig_config(path: str | Path | None = None, data: dict | None = None) ->
     try:
         return RigConfig.model_validate(raw)
     except ValidationError as exc:
-        from monitor.config import format_errors
+        from monitor.gateway.config import format_errors
 
         raise InputError(format_errors(str(path or "rig config"), exc)) from None
 

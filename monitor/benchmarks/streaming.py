@@ -132,7 +132,7 @@ def _ingest_rate(progress) -> float:
     import numpy as np
 
     from monitor import wire
-    from monitor.config import load_config
+    from monitor.gateway.config import load_config
     from monitor.gateway.daemon import Daemon
 
     channels = 64
@@ -198,7 +198,7 @@ def _ingest_live(progress) -> dict[str, float]:
 
 def _zenoh_gateway(endpoint: str, channels: int, recordings: str, **sections):
     """A gateway listening on ``endpoint`` for ``channels`` 6205 bearings at 51.2 kHz, 1800 rpm."""
-    from monitor.config import load_config
+    from monitor.gateway.config import load_config
 
     return load_config(data={
         "gateway": {"site": "bench"}, "transport": {"kind": "zenoh", "zenoh": {"mode": "peer", "listen": [endpoint]}},
@@ -247,7 +247,7 @@ def _replay(progress, analyse=None, label="fused", workers: int | None = None) -
     cost of ~1-2 s per replay, reported apart) to the last window analysed."""
     from monitor import wire
     from monitor.cli.replay import default_workers, replay_config
-    from monitor.config import load_config
+    from monitor.gateway.config import load_config
     from monitor.gateway.daemon import Daemon
     from monitor.io.recording import Recorder
     from simulator.defects import Defect

@@ -63,7 +63,7 @@ def run(args: argparse.Namespace) -> int:
     import sys
 
     from monitor.cli._stream import print_event, zenoh_options
-    from monitor.config import load_config
+    from monitor.gateway.config import load_config
     from monitor.gateway.daemon import Daemon
     from simulator.errors import InputError
 

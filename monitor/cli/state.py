@@ -27,7 +27,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from monitor.cli._output import print_json, table
-    from monitor.config import load_config
+    from monitor.gateway.config import load_config
     from monitor.statefile import StateFile, state_path
     from simulator.errors import InputError
 

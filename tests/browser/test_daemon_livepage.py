@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from monitor import wire
-from monitor.config import load_config
+from monitor.gateway.config import load_config
 from monitor.gateway.daemon import Daemon
 from monitor.plots import FAMILY_COLOURS
 

@@ -21,7 +21,7 @@ from pathlib import Path
 
 import pytest
 
-from monitor.config import ConfigError, load_config
+from monitor.gateway.config import ConfigError, load_config
 from testkit import make_pki, wait_for
 
 CONFIGS = Path(__file__).resolve().parents[2] / "deploy" / "configs"

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import pytest
 
-from monitor.config import config_toml, load_config
+from monitor.gateway.config import config_toml, load_config
 from monitor.gateway.daemon import Daemon
 from monitor.rigsource import load_rig_config, publish_rig
 from monitor.statefile import FORMAT, StateFile

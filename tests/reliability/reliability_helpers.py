@@ -6,7 +6,7 @@ import json
 import numpy as np
 
 from monitor import wire
-from monitor.config import load_config
+from monitor.gateway.config import load_config
 from testkit import wait_for  # noqa: F401  (re-exported: the reliability tests import it from here)
 
 FS = 10_000.0

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from monitor import wire
-from monitor.config import load_config
+from monitor.gateway.config import load_config
 from monitor.gateway.daemon import Daemon, WindowBuffer
 from monitor.io.recording import RecordingReader
 from monitor.transports import make_transport

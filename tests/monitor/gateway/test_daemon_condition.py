@@ -17,7 +17,7 @@ from pydantic import BaseModel
 
 from monitor import wire
 from monitor.condition.condition import QUANTITIES
-from monitor.config import ConfigError, load_config
+from monitor.gateway.config import ConfigError, load_config
 from monitor.gateway.daemon import Daemon
 from monitor.condition.limits import learn_limit
 from monitor.io.recording import RecordingReader

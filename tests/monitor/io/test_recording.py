@@ -180,7 +180,7 @@ def test_load_signal_concatenates_a_channel(tmp_path):
 def test_mcap_file_reader_for_diagnose(tmp_path):
     """`read_recording` (the `diagnose` readers) reads our recordings: channel by dotted id or index,
     fs from the blocks, bearing and fixed speed from the metadata record."""
-    from monitor.config import load_config
+    from monitor.gateway.config import load_config
     from monitor.io.readers import read_recording
 
     cfg = load_config(data={"gateway": {"site": "site1"}, "transport": {"kind": "virtual"},

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import pytest
 
-from monitor.config import ConfigError, load_config
+from monitor.gateway.config import ConfigError, load_config
 
 TOML = """
 [gateway]

@@ -63,7 +63,7 @@ def run(args: argparse.Namespace) -> int:
 
     from monitor.cli._stream import zenoh_options
     from monitor.rigsource import publish_rig
-    from monitor.service import StopSignal
+    from monitor.gateway.service import StopSignal
     from monitor.transports import make_transport
     from simulator.errors import InputError
 

@@ -67,7 +67,7 @@ def run(args: argparse.Namespace) -> int:
 
     import zenoh
 
-    from monitor.service import StopSignal
+    from monitor.gateway.service import StopSignal
     from simulator.errors import InputError
 
     cfg, listen = router_config(args)

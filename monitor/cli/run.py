@@ -57,7 +57,7 @@ def run(args: argparse.Namespace) -> int:
     from monitor.cli._stream import print_event
     from monitor.gateway.config import load_config
     from monitor.gateway.daemon import Daemon, run_until_signal
-    from monitor.service import setup_logging
+    from monitor.gateway.service import setup_logging
     from simulator.errors import InputError
 
     if bool(args.config) == bool(args.embedded):

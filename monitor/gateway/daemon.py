@@ -955,7 +955,7 @@ class Daemon:
 
 def run_until_signal(daemon: Daemon, duration_s: float | None = None) -> int:
     """Run a started daemon until SIGTERM/SIGINT (or ``duration_s``); systemd notify + watchdog if set up."""
-    from monitor.service import StopSignal, SystemdNotifier
+    from monitor.gateway.service import StopSignal, SystemdNotifier
 
     stop = StopSignal().install()  # not a threading.Event: see StopSignal
     notifier = SystemdNotifier()

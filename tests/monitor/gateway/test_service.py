@@ -2,7 +2,7 @@
 import logging
 import socket
 
-from monitor.service import JournalFormatter, SystemdNotifier
+from monitor.gateway.service import JournalFormatter, SystemdNotifier
 from testkit import wait_for
 
 
@@ -67,7 +67,7 @@ def test_stop_signal_is_set_by_its_signal_and_restored():
     import os
     import signal
 
-    from monitor.service import StopSignal
+    from monitor.gateway.service import StopSignal
 
     before = signal.getsignal(signal.SIGUSR1)
     stop = StopSignal().install((signal.SIGUSR1,))

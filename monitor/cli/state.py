@@ -3,7 +3,7 @@
 ``show`` lists the saved state of each bearing (alert state, learned limits, trend length). ``reset
 BEARING...`` forgets a bearing's learned limits, alert state and trend on purpose, after a bearing was
 replaced or re-aligned: the next start learns its baseline again. The daemon must be stopped: while it
-runs it holds the state file's lock and rewrites the file (`monitor.statefile`).
+runs it holds the state file's lock and rewrites the file (`monitor.gateway.statefile`).
 """
 from __future__ import annotations
 
@@ -28,7 +28,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     from monitor.cli._output import print_json, table
     from monitor.gateway.config import load_config
-    from monitor.statefile import StateFile, state_path
+    from monitor.gateway.statefile import StateFile, state_path
     from simulator.errors import InputError
 
     cfg = load_config(args.config)

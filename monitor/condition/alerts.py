@@ -218,7 +218,7 @@ class BearingAlertMachine:
 
     def export_state(self) -> dict[str, Any]:
         """Everything `restore_state` needs to go on where this machine is (the daemon's state file,
-        `monitor.statefile`), as JSON types: state, fault, since when, counters, the last alert and the
+        `monitor.gateway.statefile`), as JSON types: state, fault, since when, counters, the last alert and the
         window votes of the persistence rule."""
         return {"state": self.state, "fault": self.fault, "since_ns": self.since_ns,
                 "last_window_ns": self.last_window_ns, "windows": self.windows,

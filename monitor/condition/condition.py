@@ -405,7 +405,7 @@ class ConditionMonitor:
     # ------------------------------------------------------------------ kept across restarts
     def export_bearing(self, bearing_path: str) -> dict[str, Any]:
         """A bearing's learned limits (with their baselines and when they were learned), baselines still
-        being learned, limit state machines and trend, as JSON types (`monitor.statefile`)."""
+        being learned, limit state machines and trend, as JSON types (`monitor.gateway.statefile`)."""
         with self._lock:
             bc = self.bearings[bearing_path]
             learned = {f"{s}/{q}": {"warning": lim.warning, "alarm": lim.alarm, "source": lim.source,

@@ -239,7 +239,7 @@ class LivePageSection(_Model):
 
 
 class StateSection(_Model):
-    """What the daemon keeps across restarts (`monitor.statefile`): learned limits, alert states, trends."""
+    """What the daemon keeps across restarts (`monitor.gateway.statefile`): learned limits, alert states, trends."""
 
     enabled: bool = Field(True, description="keep the daemon's state in a file and resume it at start-up")
     directory: str | None = Field(None, description="where the state file goes (default: recording.directory; "

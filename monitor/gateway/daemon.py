@@ -12,7 +12,7 @@ Threads and queues (issue 6: ingest never waits for analysis):
 * zenoh services on the publishing session: ``.../status`` and ``.../alerts`` queryables, ``.../alive``
   liveliness token.
 * **state-saver** (one thread, with a state file): writes the learned limits, alert states and trends
-  (`monitor.statefile`) within 0.25 s of an alert or a learned limit, every ``state.save_interval_s``
+  (`monitor.gateway.statefile`) within 0.25 s of an alert or a learned limit, every ``state.save_interval_s``
   otherwise, and `stop` writes the last one; start-up resumes what still fits the configuration.
 
 Failures: start-up validates everything (config, recorder directory) and fails fast; at run time a
@@ -55,7 +55,7 @@ SPEED_SEARCH = {"fixed": 0.02, "tacho": 0.02, "estimated": 0.08}
 #: How long `Daemon.stop` waits for each thread once nothing can block it any more (sessions closed,
 #: analysis processes ended): what is left of the window or message it holds.
 _JOIN_AFTER_CLOSE_S = 10.0
-#: How soon an alert or a newly learned limit reaches the state file (monitor.statefile).
+#: How soon an alert or a newly learned limit reaches the state file (monitor.gateway.statefile).
 _STATE_POLL_S = 0.25
 
 
@@ -267,7 +267,7 @@ class Daemon:
         for b in config.bearings:
             self.engine.machine(keys.bearing_prefix(self.site, b.machine, b.id), bearing=b.id, machine=b.machine,
                                 site=self.site)
-        # Kept across restarts (monitor.statefile): the file, and what is owed to it. "urgent": an alert or a
+        # Kept across restarts (monitor.gateway.statefile): the file, and what is owed to it. "urgent": an alert or a
         # learned limit not yet written (written within _STATE_POLL_S); "dirty": trends only (written every
         # state.save_interval_s).
         self.state_file = None
@@ -423,7 +423,7 @@ class Daemon:
     # ------------------------------------------------------------------ state kept across restarts
     def _open_state(self) -> None:
         """Lock the state file and resume what still fits the configuration (fail fast if it is in use)."""
-        from monitor import statefile
+        from monitor.gateway import statefile
 
         path = statefile.state_path(self.config)
         if path is None:
@@ -457,7 +457,7 @@ class Daemon:
     def _save_state(self) -> None:
         """Write the state file now; a failure (full disk) is counted, logged on transitions and retried
         after ``state.save_interval_s`` (or at stop): the daemon goes on."""
-        from monitor import statefile
+        from monitor.gateway import statefile
 
         with self._state_lock:  # the saver thread and stop() never write at once
             with self._order_lock:  # no window result half-applied: alert state and limits agree

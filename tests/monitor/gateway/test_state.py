@@ -1,4 +1,4 @@
-"""What the daemon keeps across a restart (monitor.statefile, issue 16), with the real analysis of the
+"""What the daemon keeps across a restart (monitor.gateway.statefile, issue 16), with the real analysis of the
 virtual rig's spalled bearing: a first daemon learns an overall-RMS limit and raises the outer-race
 alarm, stops, and a second daemon on the same recording directory goes on from there. Real files, a real
 SIGKILL of a process in the middle of a state write, the ``state`` command as a process.
@@ -19,7 +19,7 @@ import pytest
 from monitor.gateway.config import config_toml, load_config
 from monitor.gateway.daemon import Daemon
 from monitor.rigsource import load_rig_config, publish_rig
-from monitor.statefile import FORMAT, StateFile
+from monitor.gateway.statefile import FORMAT, StateFile
 from monitor.transports import make_transport
 from testkit import wait_file, wait_for
 
@@ -192,7 +192,7 @@ def test_a_corrupt_or_foreign_state_file_is_set_aside_named_in_the_log_and_skipp
 
 _KILLED_WRITER = """
 import json, os, sys, time
-from monitor.statefile import StateFile
+from monitor.gateway.statefile import StateFile
 path, marker = sys.argv[1], sys.argv[2]
 doc = json.loads(open(path).read())
 doc["bearings"]["plant/st/rig/spalled"]["alert"]["state"] = "ok"   # what the killed write would have said
@@ -304,7 +304,7 @@ def test_any_damage_inside_a_state_file_is_logged_never_raised(first, tmp_path):
     status, its trend answer and its next window work on what it resumed."""
     import copy
 
-    from monitor import statefile
+    from monitor.gateway import statefile
     from monitor.condition.alerts import WindowVerdict
     from monitor.cli.status import limit_origin
 

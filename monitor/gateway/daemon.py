@@ -327,7 +327,7 @@ class Daemon:
             t.start()
         if cfg.live.enabled:
             from monitor.livepage import LivePage
-            from monitor.livestate import LiveState
+            from monitor.gateway.livestate import LiveState
 
             try:
                 self.live_page = LivePage(LiveState(self).snapshot, cfg.live.host, cfg.live.port, cfg.live.refresh_s).start()

@@ -230,7 +230,7 @@ class LoggingSection(_Model):
 
 
 class LivePageSection(_Model):
-    """The read-only live page (monitor.livepage): off unless enabled, bound to localhost by default."""
+    """The read-only live page (monitor.gateway.livepage): off unless enabled, bound to localhost by default."""
 
     enabled: bool = False
     host: str = Field("127.0.0.1", description="bind address; 0.0.0.0 exposes the page to the plant network")

@@ -326,7 +326,7 @@ class Daemon:
         for t in self._threads:
             t.start()
         if cfg.live.enabled:
-            from monitor.livepage import LivePage
+            from monitor.gateway.livepage import LivePage
             from monitor.gateway.livestate import LiveState
 
             try:

@@ -1,4 +1,4 @@
-"""The live page's snapshot of a running daemon (`monitor.livepage` documents its shape).
+"""The live page's snapshot of a running daemon (`monitor.gateway.livepage` documents its shape).
 
 Each bearing's latest envelope spectrum is computed here, on request, from the last window the daemon
 analysed (kept by reference, no copy), and cached until the next window: the page costs one envelope
@@ -16,7 +16,7 @@ MAX_POINTS = 1500
 
 
 class LiveState:
-    """Builds snapshots of a `monitor.gateway.daemon.Daemon` for `monitor.livepage.LivePage`."""
+    """Builds snapshots of a `monitor.gateway.daemon.Daemon` for `monitor.gateway.livepage.LivePage`."""
 
     def __init__(self, daemon) -> None:
         self.daemon = daemon

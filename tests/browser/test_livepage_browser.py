@@ -2,7 +2,7 @@
 marker is drawn at its frequency."""
 import numpy as np
 
-from monitor.livepage import MARKER_COLOURS, LivePage
+from monitor.gateway.livepage import MARKER_COLOURS, LivePage
 
 FREQS = {"bpfo": 265.8, "bpfi": 400.9, "two_bsf": 394.4, "ftf": 33.2}
 F_MAX = 1000.0

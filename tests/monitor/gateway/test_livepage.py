@@ -5,7 +5,7 @@ import urllib.request
 
 import pytest
 
-from monitor.livepage import LivePage
+from monitor.gateway.livepage import LivePage
 
 
 def snapshot():

@@ -1,7 +1,7 @@
 """`bearing-monitor rig`: publish the virtual rig's blocks over zenoh or CAN, paced in real time.
 
 One bearing from flags (``--bearing-id ID --trial N`` or ``--defect D --rpm RPM``) or several from
-``--config rig.toml`` (`monitor.rigsource`). Keys: ``plant/<site>/<machine>/<bearing>/accel/<axis>``.
+``--config rig.toml`` (`monitor.gateway.rigsource`). Keys: ``plant/<site>/<machine>/<bearing>/accel/<axis>``.
 """
 from __future__ import annotations
 
@@ -36,7 +36,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def rig_config_from(args: argparse.Namespace):
-    from monitor.rigsource import load_rig_config
+    from monitor.gateway.rigsource import load_rig_config
     from simulator.errors import InputError
 
     if args.config:
@@ -62,7 +62,7 @@ def run(args: argparse.Namespace) -> int:
     import sys
 
     from monitor.cli._stream import zenoh_options
-    from monitor.rigsource import publish_rig
+    from monitor.gateway.rigsource import publish_rig
     from monitor.gateway.service import StopSignal
     from monitor.transports import make_transport
     from simulator.errors import InputError

@@ -92,7 +92,7 @@ def run(args: argparse.Namespace) -> int:
 def _embedded_rig(endpoint: str, stop) -> None:
     import logging
 
-    from monitor.rigsource import load_rig_config, publish_rig
+    from monitor.gateway.rigsource import load_rig_config, publish_rig
     from monitor.transports import make_transport
 
     try:

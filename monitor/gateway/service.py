@@ -28,7 +28,7 @@ class StopSignal:
     waits for a lock its own thread holds, for ever (issue 16: a daemon that never ended after SIGTERM;
     the stack showed ``on_signal -> Event.set`` inside ``Event.wait``). A handler here only stores a
     flag, and `wait` sleeps in slices of `_STOP_POLL_S` (50 ms) until it is set.
-    Duck-compatible with the ``stop`` event `monitor.rigsource.publish_rig` takes.
+    Duck-compatible with the ``stop`` event `monitor.gateway.rigsource.publish_rig` takes.
     """
 
     def __init__(self) -> None:

@@ -56,7 +56,7 @@ def test_every_example_gateway_config_loads():
 
 def test_single_gateway_is_the_embedded_default():
     from monitor.cli.run import EMBEDDED_RIG, embedded_config
-    from monitor.rigsource import load_rig_config
+    from monitor.gateway.rigsource import load_rig_config
 
     cfg = load_config(CONFIGS / "gateway-single.toml", environ={})
     assert cfg == load_config(data=embedded_config("tcp/127.0.0.1:7447", "recordings"), environ={})

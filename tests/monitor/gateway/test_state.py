@@ -18,7 +18,7 @@ import pytest
 
 from monitor.gateway.config import config_toml, load_config
 from monitor.gateway.daemon import Daemon
-from monitor.rigsource import load_rig_config, publish_rig
+from monitor.gateway.rigsource import load_rig_config, publish_rig
 from monitor.gateway.statefile import FORMAT, StateFile
 from monitor.transports import make_transport
 from testkit import wait_file, wait_for

@@ -4,7 +4,7 @@ from __future__ import annotations
 import pytest
 
 from monitor import wire
-from monitor.rigsource import load_rig_config, publish_rig
+from monitor.gateway.rigsource import load_rig_config, publish_rig
 from monitor.transports import SequenceChecker, make_transport
 from simulator.errors import InputError
 

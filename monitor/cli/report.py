@@ -27,7 +27,7 @@ def run(args: argparse.Namespace) -> int:
 
     src = Path(args.input)
     if src.suffix == ".mcap" or src.is_dir():
-        from monitor.report_recording import recording_sections
+        from monitor.report.report_recording import recording_sections
 
         sections, subtitle = recording_sections(src, progress=lambda m: print(m, file=sys.stderr, flush=True))
     else:

@@ -66,7 +66,7 @@ def convergence_study(out_dir: Path, *, numbers=(3, 5, 6, 7, 8), duration_s: flo
                 "rms_rel": float(max(abs(a - b) / b for a, b in zip(r["rms"], ref["rms"]))),
                 "newton_iterations_per_step": r["iters"],
             })
-    from monitor.plots import convergence_plot
+    from monitor.report.plots import convergence_plot
 
     for metric, name in (("waveform_rel", "waveform"), ("line_rel", "line")):
         convergence_plot([{"case": f"trial {r['trial']}", "dt": r["dt"], "error": max(r[metric], 1e-16)}
@@ -85,7 +85,7 @@ def trial_table(out_dir: Path, *, duration_s: float = 20.0, fs: float = 25600.0)
 
 
 def trial_plots(out_dir: Path, *, duration_s: float = 20.0, fs: float = 25600.0) -> None:
-    from monitor.plots import rig_plots
+    from monitor.report.plots import rig_plots
 
     for n in TRIALS:
         sim = run_trials([n], duration_s=duration_s, fs=fs, workers=1)[0]

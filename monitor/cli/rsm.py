@@ -190,7 +190,7 @@ def run_fit(args: argparse.Namespace) -> int:
                         anova_units=args.anova_units, transform=args.transform)
     paths = []
     if args.plot:
-        from monitor.plots import surface_plots
+        from monitor.report.plots import surface_plots
 
         paths = surface_plots(surface, args.plot, _pairs(args.hold, "--hold"))
     if args.output:
@@ -343,7 +343,7 @@ def run_design(args: argparse.Namespace) -> int:
 
 def run_plot(args: argparse.Namespace) -> int:
     from models.rsm import load_surface
-    from monitor.plots import surface_plots
+    from monitor.report.plots import surface_plots
 
     surface = load_surface(args.model)
     paths = surface_plots(surface, args.out, _pairs(args.hold, "--hold"))

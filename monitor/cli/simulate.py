@@ -117,7 +117,7 @@ def run(args: argparse.Namespace) -> int:
     plots = []
     if args.plot:
         from simulator.dynamics import analyse
-        from monitor.plots import rig_plots
+        from monitor.report.plots import rig_plots
 
         plot_dir = Path(args.plot)
         plot_dir.mkdir(parents=True, exist_ok=True)

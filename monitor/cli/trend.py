@@ -18,7 +18,7 @@ of:
 
 and reports each quantity's first/last/max and its growth (least-squares slope per day and t-statistic,
 `TrendStore.growth`; significant = ≥ 8 points and t > 3), with the first non-ok alert if any. ``--plot``
-draws the trend panels (`monitor.plots.trend_panels`).
+draws the trend panels (`monitor.report.plots.trend_panels`).
 
 ``--live`` asks running daemons instead: each bearing's ``plant/<site>/<machine>/<bearing>/trend``
 queryable (`monitor.condition.condition.ConditionMonitor.trend`: the last windows' quantities and their growth).
@@ -195,7 +195,7 @@ _PANELS = (
 
 
 def plot(store, summary: dict[str, Any], path: str) -> None:
-    from monitor import plots
+    from monitor.report import plots
 
     panels = []
     span_s = max(((s["end_ns"] or 0) - (s["start_ns"] or 0)) / 1e9 for s in summary.values())

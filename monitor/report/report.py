@@ -19,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-from monitor import plots
+from monitor.report import plots
 
 CSS = """
 body{font-family:system-ui,-apple-system,Segoe UI,Roboto,sans-serif;margin:0;color:#1b1f24;background:#f6f7f9}

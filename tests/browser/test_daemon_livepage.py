@@ -11,7 +11,7 @@ import pytest
 from monitor import wire
 from monitor.gateway.config import load_config
 from monitor.gateway.daemon import Daemon
-from monitor.plots import FAMILY_COLOURS
+from monitor.report.plots import FAMILY_COLOURS
 
 FS = 12_000.0
 BLOCK = 1200

@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from monitor.plots import FAMILY_COLOURS
+from monitor.report.plots import FAMILY_COLOURS
 
 SAMPLE = Path(__file__).resolve().parents[2] / "monitor" / "samples" / "cwru_ir007_1hp.npz"
 EXE = Path(sys.executable).with_name("bearing-monitor")

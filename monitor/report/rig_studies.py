@@ -1,7 +1,7 @@
 """Studies behind docs/rig.md (here, above simulator, because they draw figures): the step-size convergence study and the 8-trial table.
 
-    python -m monitor.rig_studies convergence DIR     figures + JSON of the convergence study
-    python -m monitor.rig_studies trials DIR          the trial table (JSON) and each trial's PNGs
+    python -m monitor.report.rig_studies convergence DIR     figures + JSON of the convergence study
+    python -m monitor.report.rig_studies trials DIR          the trial table (JSON) and each trial's PNGs
 
 Both run their cases on a process pool (both cores).
 """
@@ -102,4 +102,4 @@ if __name__ == "__main__":
             print(json.dumps({k: s[k] for k in ("label", "rms_g", "dominant", "dominant_low", "motion")}))
         trial_plots(where)
     else:
-        raise SystemExit("usage: python -m monitor.rig_studies convergence|trials DIR")
+        raise SystemExit("usage: python -m monitor.report.rig_studies convergence|trials DIR")

@@ -11,7 +11,7 @@ from monitor.dsp.block import Block
 from monitor.io.recording import Recorder
 
 EXE = Path(sys.executable).with_name("bearing-monitor")
-SAMPLE = Path(__file__).resolve().parents[1] / "monitor" / "samples" / "cwru_ir007_1hp.npz"
+SAMPLE = Path(__file__).resolve().parents[3] / "monitor" / "samples" / "cwru_ir007_1hp.npz"
 
 
 def test_diagnose_recording_without_flags(tmp_path):

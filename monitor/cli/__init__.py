@@ -4,6 +4,9 @@ Each command module defines ``add_parser(subparsers)`` and keeps its heavy impor
 that runs it, so ``bearing-monitor freqs`` does not pay for zenoh, numba or scikit-learn.
 Conventions: results on stdout (one JSON object with ``--json``, text for people otherwise); errors on
 stderr as one line and exit status 2 for bad input; never a traceback for anything a user can cause.
+
+The top of the building: may import every room of `monitor`, `models` and `simulator`; only the benchmarks
+import it back (to run ``replay`` as the command does). Checked by tests/test_architecture.py.
 """
 from __future__ import annotations
 

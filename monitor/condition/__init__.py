@@ -13,3 +13,16 @@ feeds them and publishes what they produce. May import: `simulator`, `monitor.ds
 vocabulary at the top of `monitor` (`keys`). Never the analysis, the gateway, io, transports, report or cli.
 Checked by tests/test_architecture.py.
 """
+from monitor import lazy_exports
+
+#: The names the room exports, by the module that defines them; each module is imported on first use.
+EXPORTS = {
+    "alerts": ("Alert", "AlertEngine", "AlertPolicy", "WindowVerdict", "iso_time", "time_ns_of",
+               "verdict_from_diagnosis"),
+    "condition": ("QUANTITIES", "ConditionMonitor", "Iso20816Spec", "LimitSpec", "OperatingStateSpec", "measure"),
+    "limits": ("Limit", "LimitSet", "OperatingState", "learn_limit"),
+    "trends": ("Growth", "TrendStore"),
+    "sensorhealth": ("SENSOR_FAULT", "SensorHealth"),
+}
+__all__ = [name for names in EXPORTS.values() for name in names]
+__getattr__, __dir__ = lazy_exports(__name__, EXPORTS)

@@ -1,4 +1,5 @@
-"""The gateway daemon and what runs it as a service: ingest → record → window → analyse → alert → publish.
+"""The gateway daemon and what runs it as a service: ingest → record → window → analyse → alert → publish
+(DESIGN.md "Data flow").
 
 * `daemon` — `Daemon`: the threads and queues of DESIGN.md's data flow; `run_until_signal`;
 * `workers` — the analysis processes (`WorkerPool`): spawned, warmed up, fed through one pipe per thread;
@@ -13,3 +14,18 @@ May import the rooms below it: `simulator`, `monitor.dsp`, the shared vocabulary
 models come through the analysis), nor report or cli; only the cli and the benchmarks import the gateway.
 Checked by tests/test_architecture.py.
 """
+from monitor import lazy_exports
+
+#: The names the room exports, by the module that defines them; each module is imported on first use.
+EXPORTS = {
+    "daemon": ("Daemon", "run_until_signal"),
+    "workers": ("WorkerLost", "WorkerPool"),
+    "config": ("ConfigError", "GatewayConfig", "config_toml", "load_config"),
+    "statefile": ("StateFile", "state_path"),
+    "service": ("StopSignal", "SystemdNotifier", "setup_logging"),
+    "livestate": ("LiveState",),
+    "livepage": ("LivePage",),
+    "rigsource": ("load_rig_config", "publish_rig"),
+}
+__all__ = [name for names in EXPORTS.values() for name in names]
+__getattr__, __dir__ = lazy_exports(__name__, EXPORTS)

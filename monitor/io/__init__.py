@@ -9,3 +9,12 @@ May import: `simulator`, `monitor.dsp` (the `Block` type) and the shared vocabul
 (`keys`, `wire`). Never the gateway (a reader never imports the daemon), the analysis, the transports,
 report or cli. Checked by tests/test_architecture.py.
 """
+from monitor import lazy_exports
+
+#: The names the room exports, by the module that defines them; each module is imported on first use.
+EXPORTS = {
+    "readers": ("READERS", "Recording", "read_manifest", "read_recording", "register_reader"),
+    "recording": ("Recorder", "RecordingError", "RecordingReader", "load_signal", "salvage_directory"),
+}
+__all__ = [name for names in EXPORTS.values() for name in names]
+__getattr__, __dir__ = lazy_exports(__name__, EXPORTS)

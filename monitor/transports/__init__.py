@@ -2,7 +2,13 @@
 
 Backends are imported lazily from `BACKENDS` (as python-can does), so using the virtual transport never
 imports zenoh or python-can. ``make_transport("zenoh", mode="peer", listen=[...])`` validates the options
-and opens the backend, or raises `TransportInitError` naming the option at fault.
+and opens the backend, or raises `TransportInitError` naming the option at fault. `zenoh_security` builds
+zenoh's TLS, mutual-TLS and access-control configuration (for the zenoh backend and `bearing-monitor router`).
+
+A new transport is one module here and one line in `BACKENDS`. May import: `simulator`, the shared
+vocabulary at the top of `monitor` (`keys`, `wire`) and `monitor.io` (the MCAP replay reads recordings).
+Never the gateway, the analysis, condition, report or cli: a transport moves bytes and knows nothing of what
+is done with them. Checked by tests/test_architecture.py.
 """
 from __future__ import annotations
 

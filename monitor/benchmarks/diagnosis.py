@@ -66,8 +66,8 @@ def plain_envelope(x: np.ndarray, fs: float, band=(4000.0, 8000.0)) -> np.ndarra
 
 
 def run(progress) -> dict[str, float]:
-    from monitor.benchmarks.reference import plain_kurtogram_envelope
     from monitor.analysis.diagnosis import DiagnosisConfig, diagnose_signal
+    from monitor.benchmarks.reference import plain_kurtogram_envelope
     from simulator import lookup_bearing
 
     x = window()

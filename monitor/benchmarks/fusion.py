@@ -20,9 +20,9 @@ NAME = "fusion"
 def run(progress) -> dict[str, float]:
     from monitor.analysis import pipeline
     from monitor.analysis.fusion import shipped_classifier, shipped_rsm
+    from monitor.analysis.fusion import fused_diagnosis
     from monitor.benchmarks.diagnosis import FS, SHAFT_HZ, window
     from monitor.dsp.features import extract_features
-    from monitor.analysis.fusion import fused_diagnosis
     from simulator import lookup_bearing
 
     x = window()

@@ -25,9 +25,9 @@ def sample_paths() -> list:
 
 
 def run(args: argparse.Namespace) -> int:
+    from monitor.analysis.diagnosis import diagnose_signal
     from monitor.cli._output import print_json, table
     from monitor.cli.diagnose import summary
-    from monitor.analysis.diagnosis import diagnose_signal
     from monitor.io.readers import read_recording
     from simulator import lookup_bearing
 

@@ -33,9 +33,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from monitor.cli.freqs import resolve_geometry, shaft_hz_from
     from monitor.analysis.order_diagnosis import diagnose_auto
     from monitor.analysis.pipeline import analyse_window
+    from monitor.cli.freqs import resolve_geometry, shaft_hz_from
     from monitor.io.readers import read_recording
     from simulator import InputError
 

@@ -82,8 +82,8 @@ def verdict_summary(per: dict) -> dict:
 
 def run(args: argparse.Namespace) -> int:
     from models.training import concat, dataset_from_recordings, evaluate, recording_verdicts
-    from monitor.cli.train import build_datasets, data_spec, load_manifest, make_model
     from monitor.analysis.fusion import ClassifierAssessor, fused_diagnosis
+    from monitor.cli.train import build_datasets, data_spec, load_manifest, make_model
     from simulator import InputError
 
     t_start = time.perf_counter()

@@ -108,8 +108,8 @@ def collect(path: str, bearing: str | None = None) -> dict[str, Any]:
     """Read a recording: per trend id (``machine/bearing/axis``) the TrendStore points and the alerts."""
     import json
 
-    from monitor.io.recording import KIND_JSON, RecordingReader
     from monitor.condition.trends import TrendStore
+    from monitor.io.recording import KIND_JSON, RecordingReader
 
     reader = RecordingReader(path)
     topics = reader.topics()

@@ -38,9 +38,9 @@ from pydantic import BaseModel, ConfigDict, Field, field_validator, model_valida
 
 from monitor import keys
 from monitor.condition.alerts import Alert, AlertPolicy, iso_time, time_ns_of
-from monitor.dsp.severity import iso20816_zone, measurement_band, velocity_rms
 from monitor.condition.limits import Limit, baseline_statistics, learn_limit
 from monitor.condition.trends import TrendStore
+from monitor.dsp.severity import iso20816_zone, measurement_band, velocity_rms
 
 log = logging.getLogger("bearing_monitor.condition")
 

@@ -41,8 +41,8 @@ import numpy as np
 from monitor import keys, wire
 from monitor.condition.alerts import Alert, AlertEngine, iso_time, verdict_from_diagnosis
 from monitor.condition.condition import ConditionMonitor, diagnosis_values, measure
-from monitor.gateway.config import BearingSection, GatewayConfig
 from monitor.condition.sensorhealth import SensorHealth
+from monitor.gateway.config import BearingSection, GatewayConfig
 from monitor.transports import Transport, TransportError, make_transport
 from simulator.errors import BearingMonitorError, InputError
 

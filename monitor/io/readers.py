@@ -361,8 +361,8 @@ def _from_leaves(path: Path, leaves: dict[str, np.ndarray], channel: str | int |
 def read_mcap(path: Path, channel: str | int | None, fs: float | None) -> Recording:
     """A recording of ``bearing-monitor run``: one raw-block channel (dotted id, e.g. ``rig.de.accel_x``)
     concatenated, with the bearing and speed from the recording's metadata record (`monitor.io.recording`)."""
-    from monitor.keys import parse_raw_key
     from monitor.io.recording import KIND_RAW, RecordingReader, load_signal
+    from monitor.keys import parse_raw_key
 
     topics = sorted(t for t, k in RecordingReader(path).topics().items() if k == KIND_RAW)
     names = [parse_raw_key(t).channel for t in topics]

@@ -188,8 +188,8 @@ def test_fast_predictor_is_bit_identical(fitted):
 
 def test_shipped_artifact_predicts_on_the_fast_path_bit_identically():
     from models.artifacts import load_classifier
-    from monitor.dsp.features import extract_features
     from monitor.benchmarks.diagnosis import FS, SHAFT_HZ, window
+    from monitor.dsp.features import extract_features
     from simulator import lookup_bearing
 
     model, _ = load_classifier()
@@ -207,8 +207,8 @@ def test_the_shipped_model_needs_only_the_features_it_reads():
     model reads is still refused by both."""
     from models.artifacts import load_classifier
     from models.classifiers import EnsembleClassifier, feature_names_read
-    from monitor.dsp.features import extract_features, feature_names, groups_of
     from monitor.benchmarks.diagnosis import FS, SHAFT_HZ, window
+    from monitor.dsp.features import extract_features, feature_names, groups_of
     from simulator import lookup_bearing
 
     model, _ = load_classifier()

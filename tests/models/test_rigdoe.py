@@ -173,8 +173,8 @@ def test_rsm_assessor_measures_from_the_diagnosis_spectrum():
     """The assessor reads the responses off the shared AnalysisContext's spectrum of a channel in m/s²:
     the same numbers as the DOE's `measure_channel` on the record in g (1e-12 relative: a scale applied
     before or after the transform differs by rounding only)."""
-    from monitor.analysis.diagnosis import DiagnosisConfig, analyse
     from models.rigdoe import responses_from_rfft
+    from monitor.analysis.diagnosis import DiagnosisConfig, analyse
     from simulator.params import G
 
     p = RigParameters(sensor=SensorPath(seed=5))

@@ -14,9 +14,9 @@ from pathlib import Path
 
 import pytest
 
-import monitor.io.recording as recording
 from monitor import wire
 from monitor.gateway.daemon import Daemon
+import monitor.io.recording as recording
 from monitor.io.recording import RecordingReader
 from monitor.transports import make_transport
 

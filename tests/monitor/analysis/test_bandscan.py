@@ -5,9 +5,9 @@ import numpy as np
 import pytest
 
 from monitor.analysis.bandscan import band_scan
-from monitor.dsp.families import decoy_specs
 from monitor.cli import main
 from monitor.cli.demo import sample_paths
+from monitor.dsp.families import decoy_specs
 from simulator import lookup_bearing
 from simulator.errors import InputError
 from simulator.kinematics import defect_frequencies

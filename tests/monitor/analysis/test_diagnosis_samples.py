@@ -1,8 +1,8 @@
 """Diagnosis on the bundled real CWRU excerpts (Case Western Reserve University Bearing Data Center)."""
 import pytest
 
-from monitor.cli.demo import sample_paths
 from monitor.analysis.diagnosis import diagnose_signal
+from monitor.cli.demo import sample_paths
 from monitor.io.readers import read_recording
 from simulator import lookup_bearing
 

@@ -207,8 +207,8 @@ def test_analyse_and_measure_shares_the_fft_and_changes_nothing():
     """The daemon workers' `analyse_and_measure` takes one FFT for the diagnosis and the condition values:
     the same diagnosis and values as `analyse_window` and `measure` called apart (bit for bit in m/s²; in
     g the spectrum is scaled instead of the samples, equal to rounding)."""
-    from monitor.condition.condition import Iso20816Spec, measure
     from monitor.analysis.pipeline import analyse_and_measure, analyse_window
+    from monitor.condition.condition import Iso20816Spec, measure
     from simulator.defects import Defect
     from simulator.geometry import lookup_bearing
     from simulator.rig import Rig

@@ -6,9 +6,9 @@ import math
 import numpy as np
 import pytest
 
+from monitor.analysis.diagnosis import DiagnosisConfig
 from monitor.benchmarks.diagnosis import FS, plain_envelope, window
 from monitor.benchmarks.reference import band_envelope, classic_fast_kurtogram, plain_kurtogram_envelope
-from monitor.analysis.diagnosis import DiagnosisConfig
 from monitor.dsp.kurtogram import fast_kurtogram
 
 RESONANCE_HZ = 6000.0

@@ -14,9 +14,9 @@ import numpy as np
 import pytest
 
 from monitor import keys, wire
-from monitor.condition.alerts import iso_time
-from monitor.cli import main
 from monitor.analysis.diagnosis import diagnose_signal
+from monitor.cli import main
+from monitor.condition.alerts import iso_time
 from monitor.dsp.block import Block
 from monitor.io.recording import Recorder
 from simulator.geometry import lookup_bearing

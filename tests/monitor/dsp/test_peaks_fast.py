@@ -139,11 +139,11 @@ def test_match_family_bit_identical_with_nans_and_odd_inputs():
 
 
 def test_real_envelope_spectrum_calls_bit_identical():
+    from monitor.analysis import diagnosis as D
+    from monitor.dsp import features as F
     from simulator import lookup_bearing
     from simulator.defects import Defect
     from simulator.rig import Rig
-    from monitor.dsp import features as F
-    from monitor.analysis import diagnosis as D
 
     rig = Rig(defects=[Defect(kind="inner")], rpm=3000, fs=25600.0, sensor=True)
     rig.read(25600)

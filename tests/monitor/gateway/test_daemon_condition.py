@@ -17,9 +17,9 @@ from pydantic import BaseModel
 
 from monitor import wire
 from monitor.condition.condition import QUANTITIES
+from monitor.condition.limits import learn_limit
 from monitor.gateway.config import ConfigError, load_config
 from monitor.gateway.daemon import Daemon
-from monitor.condition.limits import learn_limit
 from monitor.io.recording import RecordingReader
 from monitor.transports import make_transport
 from testkit import wait_for

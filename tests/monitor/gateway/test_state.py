@@ -304,9 +304,9 @@ def test_any_damage_inside_a_state_file_is_logged_never_raised(first, tmp_path):
     status, its trend answer and its next window work on what it resumed."""
     import copy
 
-    from monitor.gateway import statefile
-    from monitor.condition.alerts import WindowVerdict
     from monitor.cli.status import limit_origin
+    from monitor.condition.alerts import WindowVerdict
+    from monitor.gateway import statefile
 
     base = json.loads((first["dir"] / "bearing-monitor-state.json").read_text())
     b = base["bearings"][BP]

@@ -12,7 +12,8 @@ from pathlib import Path
 import numpy as np
 
 from monitor.analysis.diagnosis import diagnose_signal
-from monitor.analysis.order_diagnosis import diagnose_auto, diagnose_orders, shaft_speed, speed_variation, tacholess_speed
+from monitor.analysis.order_diagnosis import (diagnose_auto, diagnose_orders, shaft_speed, speed_variation,
+                                             tacholess_speed)
 from monitor.condition.limits import learn_limit
 from monitor.condition.trends import NS_PER_DAY, TrendStore
 from simulator.defects import Defect

@@ -5,8 +5,8 @@ refined speed, each hypothesis (healthy, outer race, inner race, ball) predicts 
 (``models.rigdoe``: the spectrum peak of the channel and, on the load direction, the squared-envelope lines
 at BPFO, BPFI, 2·BSF); ``models.rigsurface.rsm_evidence`` turns the residuals into χ²_h.
 
-Score (log-odds against healthy, nats, as `monitor.analysis.diagnosis.Assessment` wants): −(χ²_f − χ²_healthy)/(2·T)
-with T = max(1, χ²_min/k), k the number of responses: the Gaussian log-likelihood ratio, tempered by the
+Score (log-odds against healthy, nats, as `monitor.analysis.diagnosis.Assessment` wants):
+−(χ²_f − χ²_healthy)/(2·T) with T = max(1, χ²_min/k), k the number of responses: the Gaussian log-likelihood ratio, tempered by the
 best hypothesis's reduced χ² so that a window no surface explains well (a different machine, an unmodelled
 fault) carries proportionally less weight; then clipped to ±``max_score`` nats, because the surfaces'
 residual s.d. is that of the rig's DOE, not of the field. ``cage`` gets no opinion (0).
@@ -49,7 +49,8 @@ class RsmAssessor:
     """
 
     name = "rsm"
-    #: The response surface may take a fault the envelope detected down to healthy (`monitor.analysis.diagnosis.fuse`).
+    #: The response surface may take a fault the envelope detected down to healthy
+    #: (`monitor.analysis.diagnosis.fuse`).
     clears = True
 
     def __init__(self, surfaces=None, *, axis: str = "vertical", scale_to_g: float = 1.0, sensor: bool = True,

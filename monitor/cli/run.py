@@ -38,7 +38,8 @@ def embedded_config(endpoint: str, recordings: str, live_port: int | None = 8080
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("run", help="the gateway daemon: ingest, record, diagnose, alert")
-    p.add_argument("--config", help="gateway TOML (see monitor/gateway/config.py); env BEARING_MONITOR_A__B overrides")
+    p.add_argument("--config",
+                   help="gateway TOML (see monitor/gateway/config.py); env BEARING_MONITOR_A__B overrides")
     p.add_argument("--embedded", action="store_true",
                    help="the make-run default: virtual rig + daemon over zenoh on loopback, no config needed")
     p.add_argument("--endpoint", default="tcp/127.0.0.1:7447", help="--embedded: the daemon's listen endpoint")

@@ -171,7 +171,8 @@ def run(args: argparse.Namespace) -> int:
     card = save_classifier(model, out, data=data, metrics=metrics,
                            notes="Judged by machine: see metrics.leave_one_machine_out and docs/classifiers.md. "
                                  "In the fused verdict the classifier re-ranks faults the envelope supports; it "
-                                 "never makes a fault of a record with no line family (monitor.analysis.diagnosis.fuse).")
+                                 "never makes a fault of a record with no line family "
+                                 "(monitor.analysis.diagnosis.fuse).")
     summary = {"artifact": str(card), "windows": len(train), "classes": [str(c) for c in model.classes_],
                "features": args.features, "kinds": [m.kind for m in model.members_],
                "cv_macro_f1": metrics["cv_macro_f1_by_recording_folds"], "fit_s": round(fit_s, 1)}

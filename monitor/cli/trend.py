@@ -3,8 +3,8 @@
 The daemon records every window's diagnosis as JSON on ``plant/<site>/<machine>/<bearing>/diagnosis``
 (`monitor.gateway.daemon`: the `Diagnosis` fields plus ``bearing``, ``machine``, ``site``, ``axis``,
 ``window_start_ns``, ``window_end_ns``) and its alerts on ``.../alert``. This command reads them back
-(`monitor.io.recording.RecordingReader`), builds one trend per bearing and axis (`monitor.condition.trends.TrendStore`)
-of:
+(`monitor.io.recording.RecordingReader`), builds one trend per bearing and axis
+(`monitor.condition.trends.TrendStore`) of:
 
 - ``overall_rms``: RMS of the window's raw samples, from the recorded raw blocks of the window's key
   (or the diagnosis provenance's ``overall_rms`` when the raw blocks were not recorded; the daemon's own

@@ -101,8 +101,8 @@ def bearing_html(sec: BearingSection, index: int) -> str:
         from monitor.analysis.bandscan import band_scan
 
         fig, _ = plots.band_scan(band_scan(sec.x, sec.fs, ctx.geometry, ctx.shaft_hz_given))
-        parts.append(_img(plots.to_png(fig), "Band scan (monitor.analysis.bandscan): each family's envelope evidence in "
-                          "every band of a fixed tree; a family below the dashed line shows in no band more "
+        parts.append(_img(plots.to_png(fig), "Band scan (monitor.analysis.bandscan): each family's envelope "
+                          "evidence in every band of a fixed tree; a family below the dashed line shows in no band more "
                           "than lines of nothing in particular do.", figure_id=f"bandscan-{index}"))
     units = sec.details.get("units", "m/s²")
     fig, _ = plots.amplitude_spectrum(sec.x, sec.fs, units=units, title="Spectrum of the raw signal")

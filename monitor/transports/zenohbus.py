@@ -48,7 +48,8 @@ _RECEIVER_JOIN_S = 5.0
 
 
 class ZenohTls(TransportOptions):
-    """TLS of a zenoh session (`monitor.transports.zenoh_security.tls_link_config`): PEM files, checked at start-up."""
+    """TLS of a zenoh session (`monitor.transports.zenoh_security.tls_link_config`): PEM files, checked at
+    start-up."""
 
     ca: str = Field(..., min_length=1, description="CA certificate both ends trust (PEM)")
     cert: str | None = Field(None, description="this end's certificate (PEM); needed with mutual TLS or to listen")

@@ -6,7 +6,8 @@ import json
 import pytest
 from pydantic import ValidationError
 
-from monitor.condition.alerts import Alert, AlertEngine, AlertPolicy, BearingAlertMachine, WindowVerdict, verdict_from_diagnosis
+from monitor.condition.alerts import (Alert, AlertEngine, AlertPolicy, BearingAlertMachine, WindowVerdict,
+                                      verdict_from_diagnosis)
 
 T0 = 1_700_000_000_000_000_000
 POLICY = AlertPolicy(warning_confidence=0.6, alarm_confidence=0.9, hysteresis=0.15, raise_windows=3,

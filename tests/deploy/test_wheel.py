@@ -28,6 +28,10 @@ def test_wheel_contents(wheel):
     names = set(zipfile.ZipFile(wheel).namelist())
     for required in ["simulator/catalogue.csv", "monitor/cli/__init__.py", "models/__init__.py"]:
         assert required in names, required
+    # Every package of the source tree (each room of monitor/ among them) ships, and each module in it.
+    for pkg in ("simulator", "monitor", "models"):
+        for source in (ROOT / pkg).rglob("*.py"):
+            assert source.relative_to(ROOT).as_posix() in names, source
     entry = next(n for n in names if n.endswith("entry_points.txt"))
     assert "bearing-monitor = monitor.cli:main" in zipfile.ZipFile(wheel).read(entry).decode()
     assert not any(n.startswith("tests/") for n in names)

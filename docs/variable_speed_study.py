@@ -11,10 +11,11 @@ from pathlib import Path
 
 import numpy as np
 
-from monitor.diagnosis import diagnose_signal
-from monitor.limits import learn_limit
-from monitor.order_diagnosis import diagnose_auto, diagnose_orders, shaft_speed, speed_variation, tacholess_speed
-from monitor.trends import NS_PER_DAY, TrendStore
+from monitor.analysis.diagnosis import diagnose_signal
+from monitor.analysis.order_diagnosis import (diagnose_auto, diagnose_orders, shaft_speed, speed_variation,
+                                             tacholess_speed)
+from monitor.condition.limits import learn_limit
+from monitor.condition.trends import NS_PER_DAY, TrendStore
 from simulator.defects import Defect
 from simulator.geometry import lookup_bearing
 from simulator.params import RigParameters, SensorPath
@@ -70,7 +71,7 @@ def speed_and_runups():
 
 
 def cwru(root=Path("/work/shared/data/cwru")):
-    from monitor.readers import read_recording
+    from monitor.io.readers import read_recording
 
     if not (root / "manifest.csv").exists():
         return
@@ -98,7 +99,7 @@ def growing_defect(days=30, baseline=20, rpm=3000.0, noise=1.0, record_dir=None)
 
     recorder = None
     if record_dir is not None:
-        from monitor.recording import Recorder
+        from monitor.io.recording import Recorder
 
         recorder = Recorder(record_dir, metadata={"site": "lab", "study": "growing inner-race spall"})
 
@@ -154,9 +155,9 @@ def growing_defect(days=30, baseline=20, rpm=3000.0, noise=1.0, record_dir=None)
 
 
 def _record(recorder, x, d, day):
-    """One window as the daemon records it: raw block + diagnosis message (monitor.daemon)."""
+    """One window as the daemon records it: raw block + diagnosis message (monitor.gateway.daemon)."""
     from monitor import keys, wire
-    from monitor.alerts import iso_time
+    from monitor.condition.alerts import iso_time
     from monitor.dsp.block import Block
 
     t0 = 1_800_000_000 * 10**9 + day * NS_PER_DAY

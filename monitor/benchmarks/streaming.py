@@ -132,8 +132,8 @@ def _ingest_rate(progress) -> float:
     import numpy as np
 
     from monitor import wire
-    from monitor.config import load_config
-    from monitor.daemon import Daemon
+    from monitor.gateway.config import load_config
+    from monitor.gateway.daemon import Daemon
 
     channels = 64
     with tempfile.TemporaryDirectory() as tmp:
@@ -144,7 +144,7 @@ def _ingest_rate(progress) -> float:
             "limits": {"analysis_queue_windows": 1}, "recording": {"directory": tmp}}, environ={})
         d = Daemon(cfg, analyse=lambda *a, **k: None)  # windows are cut and queued, not analysed
         d.recorder = None
-        from monitor.recording import Recorder
+        from monitor.io.recording import Recorder
 
         d.recorder = Recorder(tmp, metadata=cfg.recording_metadata())
         rng = np.random.default_rng(1)
@@ -172,7 +172,7 @@ def _ingest_live(progress) -> dict[str, float]:
     """64 channels at 51.2 kHz for 4 s, paced in real time by another process, into a recording daemon
     running the real analysis: every block must arrive and be recorded (analysis windows may be dropped
     under overload, and are counted)."""
-    from monitor.daemon import Daemon
+    from monitor.gateway.daemon import Daemon
 
     channels, seconds = 64, 4
     ep = f"tcp/127.0.0.1:{_free_port()}"
@@ -186,7 +186,7 @@ def _ingest_live(progress) -> dict[str, float]:
         time.sleep(0.5)
         s = d.status()
         d.stop()
-        recorded = sum(1 for _ in __import__("monitor.recording", fromlist=["x"]).RecordingReader(tmp)
+        recorded = sum(1 for _ in __import__("monitor.io.recording", fromlist=["x"]).RecordingReader(tmp)
                        .iter_messages(kinds=["raw"]))
     sent = channels * seconds * 10
     progress(f"live ingest: {channels} ch x 51.2 kHz for {seconds} s: {s['blocks_in']}/{sent} blocks in, "
@@ -198,7 +198,7 @@ def _ingest_live(progress) -> dict[str, float]:
 
 def _zenoh_gateway(endpoint: str, channels: int, recordings: str, **sections):
     """A gateway listening on ``endpoint`` for ``channels`` 6205 bearings at 51.2 kHz, 1800 rpm."""
-    from monitor.config import load_config
+    from monitor.gateway.config import load_config
 
     return load_config(data={
         "gateway": {"site": "bench"}, "transport": {"kind": "zenoh", "zenoh": {"mode": "peer", "listen": [endpoint]}},
@@ -209,7 +209,7 @@ def _zenoh_gateway(endpoint: str, channels: int, recordings: str, **sections):
 
 def _envelope_only(samples, fs, geometry, shaft_hz, *, provenance=None):
     """The envelope part of the pipeline alone (module-level: worker processes must import it)."""
-    from monitor.pipeline import analyse_window
+    from monitor.analysis.pipeline import analyse_window
 
     return analyse_window(samples, fs, geometry, shaft_hz, parts=("envelope",), provenance=provenance)
 
@@ -217,7 +217,7 @@ def _envelope_only(samples, fs, geometry, shaft_hz, *, provenance=None):
 def _latency(progress, analyse=None, label="fused") -> float:
     import numpy as np
 
-    from monitor.daemon import Daemon
+    from monitor.gateway.daemon import Daemon
 
     channels, seconds = 16, 6
     ep = f"tcp/127.0.0.1:{_free_port()}"
@@ -247,9 +247,9 @@ def _replay(progress, analyse=None, label="fused", workers: int | None = None) -
     cost of ~1-2 s per replay, reported apart) to the last window analysed."""
     from monitor import wire
     from monitor.cli.replay import default_workers, replay_config
-    from monitor.config import load_config
-    from monitor.daemon import Daemon
-    from monitor.recording import Recorder
+    from monitor.gateway.config import load_config
+    from monitor.gateway.daemon import Daemon
+    from monitor.io.recording import Recorder
     from simulator.defects import Defect
     from simulator.rig import Rig
 

@@ -23,20 +23,20 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--channel", default=None, help="channel name or 0-based index (default: the first)")
     p.add_argument("--tacho", default=None, metavar="CHANNEL",
                    help="tachometer channel of the same file (name or index): the speed profile; a varying "
-                        "speed is then analysed in the order domain (monitor.order_diagnosis)")
+                        "speed is then analysed in the order domain (monitor.analysis.order_diagnosis)")
     p.add_argument("--ppr", type=int, default=1, help="tacho pulses per revolution (default 1)")
     p.add_argument("--band-scan", action="store_true",
                    help="also show where each defect family is strongest: its evidence in every band of a "
-                        "fixed tree against decoy families (monitor.bandscan; constant speed only)")
+                        "fixed tree against decoy families (monitor.analysis.bandscan; constant speed only)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
+    from monitor.analysis.order_diagnosis import diagnose_auto
+    from monitor.analysis.pipeline import analyse_window
     from monitor.cli.freqs import resolve_geometry, shaft_hz_from
-    from monitor.order_diagnosis import diagnose_auto
-    from monitor.pipeline import analyse_window
-    from monitor.readers import read_recording
+    from monitor.io.readers import read_recording
     from simulator import InputError
 
     rec = read_recording(args.path, args.channel, args.fs)
@@ -60,7 +60,7 @@ def run(args: argparse.Namespace) -> int:
                       constant_path=lambda *a, **kw: analyse_window(*a, units=units, **kw))
     scan = None
     if args.band_scan:
-        from monitor.bandscan import band_scan
+        from monitor.analysis.bandscan import band_scan
 
         if d.fault == "unknown" and d.shaft_hz is None:
             raise InputError(f"--band-scan: {args.path} [{rec.channel}]: {d.reason}")

@@ -39,7 +39,7 @@ def default_workers() -> int:
 
 def replay_config(path: str, speed) -> dict:
     """Gateway configuration from a recording's metadata record."""
-    from monitor.recording import RecordingReader
+    from monitor.io.recording import RecordingReader
     from simulator.errors import InputError
 
     meta = RecordingReader(path).metadata()
@@ -63,8 +63,8 @@ def run(args: argparse.Namespace) -> int:
     import sys
 
     from monitor.cli._stream import print_event, zenoh_options
-    from monitor.config import load_config
-    from monitor.daemon import Daemon
+    from monitor.gateway.config import load_config
+    from monitor.gateway.daemon import Daemon
     from simulator.errors import InputError
 
     speed = args.speed

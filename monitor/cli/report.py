@@ -23,11 +23,11 @@ def run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from monitor.cli.freqs import resolve_geometry, shaft_hz_from
-    from monitor.report import file_section, write_report
+    from monitor.report.report import file_section, write_report
 
     src = Path(args.input)
     if src.suffix == ".mcap" or src.is_dir():
-        from monitor.report_recording import recording_sections
+        from monitor.report.report_recording import recording_sections
 
         sections, subtitle = recording_sections(src, progress=lambda m: print(m, file=sys.stderr, flush=True))
     else:

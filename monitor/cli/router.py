@@ -32,7 +32,7 @@ def router_config(args: argparse.Namespace):
 
     import zenoh
 
-    from monitor.zenoh_security import site_acl, tls_link_config
+    from monitor.transports.zenoh_security import site_acl, tls_link_config
     from simulator.errors import InputError
 
     cfg = zenoh.Config()
@@ -67,7 +67,7 @@ def run(args: argparse.Namespace) -> int:
 
     import zenoh
 
-    from monitor.service import StopSignal
+    from monitor.gateway.service import StopSignal
     from simulator.errors import InputError
 
     cfg, listen = router_config(args)

@@ -1,4 +1,4 @@
-"""`bearing-monitor run --config gateway.toml`: the gateway daemon (`monitor.daemon`).
+"""`bearing-monitor run --config gateway.toml`: the gateway daemon (`monitor.gateway.daemon`).
 
 ``--embedded`` is the default of `make run`: no external server, the virtual rig (one bearing with an
 outer-race spall at 5000 rpm, one healthy bearing) publishing over zenoh in peer mode on loopback, the
@@ -38,7 +38,8 @@ def embedded_config(endpoint: str, recordings: str, live_port: int | None = 8080
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("run", help="the gateway daemon: ingest, record, diagnose, alert")
-    p.add_argument("--config", help="gateway TOML (see monitor/config.py); env BEARING_MONITOR_A__B overrides")
+    p.add_argument("--config",
+                   help="gateway TOML (see monitor/gateway/config.py); env BEARING_MONITOR_A__B overrides")
     p.add_argument("--embedded", action="store_true",
                    help="the make-run default: virtual rig + daemon over zenoh on loopback, no config needed")
     p.add_argument("--endpoint", default="tcp/127.0.0.1:7447", help="--embedded: the daemon's listen endpoint")
@@ -55,9 +56,9 @@ def run(args: argparse.Namespace) -> int:
     import threading
 
     from monitor.cli._stream import print_event
-    from monitor.config import load_config
-    from monitor.daemon import Daemon, run_until_signal
-    from monitor.service import setup_logging
+    from monitor.gateway.config import load_config
+    from monitor.gateway.daemon import Daemon, run_until_signal
+    from monitor.gateway.service import setup_logging
     from simulator.errors import InputError
 
     if bool(args.config) == bool(args.embedded):
@@ -92,7 +93,7 @@ def run(args: argparse.Namespace) -> int:
 def _embedded_rig(endpoint: str, stop) -> None:
     import logging
 
-    from monitor.rigsource import load_rig_config, publish_rig
+    from monitor.gateway.rigsource import load_rig_config, publish_rig
     from monitor.transports import make_transport
 
     try:

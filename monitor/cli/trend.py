@@ -1,15 +1,15 @@
 """`bearing-monitor trend FILE.mcap`: the trend of each bearing's diagnoses in a recording.
 
 The daemon records every window's diagnosis as JSON on ``plant/<site>/<machine>/<bearing>/diagnosis``
-(`monitor.daemon`: the `Diagnosis` fields plus ``bearing``, ``machine``, ``site``, ``axis``,
+(`monitor.gateway.daemon`: the `Diagnosis` fields plus ``bearing``, ``machine``, ``site``, ``axis``,
 ``window_start_ns``, ``window_end_ns``) and its alerts on ``.../alert``. This command reads them back
-(`monitor.recording.RecordingReader`), builds one trend per bearing and axis (`monitor.trends.TrendStore`)
-of:
+(`monitor.io.recording.RecordingReader`), builds one trend per bearing and axis
+(`monitor.condition.trends.TrendStore`) of:
 
 - ``overall_rms``: RMS of the window's raw samples, from the recorded raw blocks of the window's key
   (or the diagnosis provenance's ``overall_rms`` when the raw blocks were not recorded; the daemon's own
-  ``overall_rms`` and ISO ``velocity_rms_mm_s`` message keys when present, `monitor.condition`);
-- ``severity_index``: the enveloped value, Σ fault-line amplitudes / envelope mean (`monitor.diagnosis`);
+  ``overall_rms`` and ISO ``velocity_rms_mm_s`` message keys when present, `monitor.condition.condition`);
+- ``severity_index``: the enveloped value, Σ fault-line amplitudes / envelope mean (`monitor.analysis.diagnosis`);
 - per fault family (bpfo, bpfi, two_bsf, ftf): ``<family>_evidence_db`` (the envelope assessor's family
   evidence, in every window whatever the verdict), and ``<family>_amplitude`` / ``<family>_snr_db`` of the
   family's fundamental when it is part of the verdict's evidence;
@@ -18,10 +18,10 @@ of:
 
 and reports each quantity's first/last/max and its growth (least-squares slope per day and t-statistic,
 `TrendStore.growth`; significant = ≥ 8 points and t > 3), with the first non-ok alert if any. ``--plot``
-draws the trend panels (`monitor.plots.trend_panels`).
+draws the trend panels (`monitor.report.plots.trend_panels`).
 
 ``--live`` asks running daemons instead: each bearing's ``plant/<site>/<machine>/<bearing>/trend``
-queryable (`monitor.condition.ConditionMonitor.trend`: the last windows' quantities and their growth).
+queryable (`monitor.condition.condition.ConditionMonitor.trend`: the last windows' quantities and their growth).
 """
 from __future__ import annotations
 
@@ -60,7 +60,7 @@ def points_from_diagnosis(msg: dict[str, Any]) -> dict[str, float]:
     prov = msg.get("provenance") or {}
     if isinstance(prov.get("overall_rms"), (int, float)):
         out["overall_rms"] = float(prov["overall_rms"])
-    for k in ("overall_rms", "velocity_rms_mm_s"):  # the daemon's condition values (monitor.condition)
+    for k in ("overall_rms", "velocity_rms_mm_s"):  # the daemon's condition values (monitor.condition.condition)
         if isinstance(msg.get(k), (int, float)) and math.isfinite(msg[k]):
             out[k] = float(msg[k])
     env = (prov.get("assessor_notes") or {}).get("envelope") or {}
@@ -81,7 +81,7 @@ def _block_energy(reader) -> dict[str, list[tuple[int, int, float, int]]]:
     import numpy as np
 
     from monitor import wire
-    from monitor.recording import KIND_RAW
+    from monitor.io.recording import KIND_RAW
 
     out: dict[str, list[tuple[int, int, float, int]]] = {}
     for m in reader.iter_messages(kinds=[KIND_RAW]):
@@ -108,8 +108,8 @@ def collect(path: str, bearing: str | None = None) -> dict[str, Any]:
     """Read a recording: per trend id (``machine/bearing/axis``) the TrendStore points and the alerts."""
     import json
 
-    from monitor.recording import KIND_JSON, RecordingReader
-    from monitor.trends import TrendStore
+    from monitor.condition.trends import TrendStore
+    from monitor.io.recording import KIND_JSON, RecordingReader
 
     reader = RecordingReader(path)
     topics = reader.topics()
@@ -195,7 +195,7 @@ _PANELS = (
 
 
 def plot(store, summary: dict[str, Any], path: str) -> None:
-    from monitor import plots
+    from monitor.report import plots
 
     panels = []
     span_s = max(((s["end_ns"] or 0) - (s["start_ns"] or 0)) / 1e9 for s in summary.values())

@@ -40,7 +40,7 @@ from scipy import fft as sfft
 from monitor.dsp.block import Block
 from monitor.dsp.envelope import EnvelopeSpectrum, ses_from_rfft
 from monitor.dsp.families import (FamilySpec, block_floor, decoy_specs, family_evidence, family_specs,
-                                  fundamental_window, line_excess, shaft_mask_bins)
+                                  fundamental_window, line_excess, shaft_lines_present, shaft_mask_bins)
 from monitor.dsp.kurtogram import Kurtogram, kurtogram_from_rfft
 from monitor.dsp.peaks import FamilyMatch, Line, floor_curve, match_family
 from monitor.dsp.speed import CombSpeed, shaft_comb_speed
@@ -458,7 +458,14 @@ def score_band(ses: EnvelopeSpectrum, shaft_hz: float, specs: Sequence[FamilySpe
     """
     floor = floor_curve(ses.amplitude, 80)
     amp = ses.amplitude
+    present: dict[int, bool] = {}
     if pinned:
+        with np.errstate(divide="ignore", invalid="ignore"):
+            snr_db = 20.0 * np.log10(np.maximum(amp, 1e-300) / np.maximum(floor, 1e-300))
+        near = tuple(sorted({round(sp.order) for sp in specs if round(sp.order) >= 1}))
+        present = {n: bool(v[0]) for n, v in shaft_lines_present(
+            snr_db, ses.bin_hz, shaft_hz, ses.resolution_hz, near, line_db=20.0 * math.log10(cfg.line_snr),
+            accuracy=cfg.shaft_mask_accuracy).items()}
         mask = shaft_mask_bins(amp.size, ses.bin_hz, shaft_hz, ses.resolution_hz, accuracy=cfg.shaft_mask_accuracy)
         amp = np.where(mask, np.minimum(amp, floor), amp)
     matches: dict[str, FamilyMatch] = {}
@@ -466,7 +473,9 @@ def score_band(ses: EnvelopeSpectrum, shaft_hz: float, specs: Sequence[FamilySpe
         f0 = spec.order * shaft_hz
         line = LINE_NAME.get(spec.name, spec.name)
         # The fundamental's window (monitor.dsp.families.fundamental_window), as a centre and half-width.
-        o_lo, o_hi = fundamental_window(spec.order, tolerance, shaft_known=pinned)
+        # The nearest-hypothesis clip only where the shaft harmonic it guards against shows a line here.
+        o_lo, o_hi = fundamental_window(spec.order, tolerance,
+                                        shaft_known=pinned and present.get(round(spec.order), False))
         centre, half = 0.5 * (o_lo + o_hi) * shaft_hz, 0.5 * (o_hi - o_lo) / (0.5 * (o_lo + o_hi))
         if pinned:
             sb = spec.sideband_order * shaft_hz if spec.sideband_order else None
@@ -819,13 +828,18 @@ def search_bands(kg: Kurtogram, geometry: BearingGeometry, shaft_hz: float, cfg:
     # Past a narrow band's half width the spectrum is 0 (monitor.dsp.kurtogram.BandEnvelopes), and a block
     # straddling that edge has a floor of 0: no line can be judged there.
     snr_db[floor <= 0] = 0.0
+    present = None
     if pinned:
+        near = tuple(sorted({round(f.order) for f in (*families, *decoys) if round(f.order) >= 1}))
+        present = shaft_lines_present(snr_db, env.step_hz, shaft_hz, env.step_hz, near,
+                                      line_db=20.0 * math.log10(cfg.line_snr), accuracy=cfg.shaft_mask_accuracy)
         mask = shaft_mask_bins(amp.shape[1], env.step_hz, shaft_hz, env.step_hz, accuracy=cfg.shaft_mask_accuracy)
         snr_db[:, mask] = 0.0
     kw = dict(harmonics=cfg.harmonics, tolerance=tolerance, line_db=20.0 * math.log10(cfg.line_snr),
               gate_db=20.0 * math.log10(cfg.gate_snr), sideband_weight=cfg.sideband_weight,
               sidebands_from_fundamental=not pinned)
     kw["excess"] = line_excess(snr_db, 2, kw["line_db"])  # ±1.5 resolution bins on the record's own grid
+    kw["shaft_present"] = present
     fam = family_evidence(snr_db, env.step_hz, env.step_hz, shaft_hz, families, **kw)
     dec = family_evidence(snr_db, env.step_hz, env.step_hz, shaft_hz, decoys, **kw)
     kinds = np.array([d.kind for d in decoys])

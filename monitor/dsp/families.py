@@ -197,6 +197,9 @@ def fundamental_window(order: float, tolerance: float, *, shaft_known: bool = Tr
     nearer to n·fr than to the kinematic frequency is the better explained by the shaft (its harmonic, a
     belt-driven neighbour, a sideband of one): a nearest-hypothesis rule. It matters only where a defect
     order lies near an integer (a 6204's BPFO 3.05: lines between 3.00 and 3.026 orders go to the shaft).
+    The rule stands only where that shaft harmonic shows in the spectrum (`family_evidence`,
+    ``shaft_present``; `monitor.diagnosis.score_band`): with no shaft line there, nothing competes for a
+    fault line that slipped past the midpoint.
     """
     lo, hi = order * (1.0 - tolerance), order * (1.0 + tolerance)
     n = round(order)
@@ -228,6 +231,22 @@ class EvidenceMatrix:
     fundamental_db: np.ndarray
 
 
+def shaft_lines_present(snr_db: np.ndarray, step_hz: float, shaft_hz: float, resolution_hz: float,
+                        harmonics: tuple[int, ...], *, line_db: float, accuracy: float = 0.002) -> dict[int, np.ndarray]:
+    """Whether each shaft harmonic n·fr of ``harmonics`` shows a line (≥ ``line_db``) within ±(1.5
+    resolution bins + ``accuracy``·n·fr) in each row of a stack of spectra (rows, k) — before any mask."""
+    s = np.atleast_2d(snr_db)
+    k = s.shape[1]
+    out = {}
+    for n in harmonics:
+        c = n * shaft_hz
+        hw = 1.5 * resolution_hz + accuracy * c
+        lo = max(0, int(math.floor((c - hw) / step_hz)))
+        hi = min(k, int(math.ceil((c + hw) / step_hz)) + 1)
+        out[int(n)] = (s[:, lo:hi].max(axis=1) >= line_db) if hi > lo else np.zeros(s.shape[0], dtype=bool)
+    return out
+
+
 def line_excess(snr_db: np.ndarray, half: int, line_db: float) -> np.ndarray:
     """The dB excess over ``line_db`` of the largest bin within ±``half`` bins of every bin of a stack of
     spectra (rows, k): a maximum filter by shifted maxima, the same dtype as the input."""
@@ -242,7 +261,8 @@ def line_excess(snr_db: np.ndarray, half: int, line_db: float) -> np.ndarray:
 def family_evidence(snr_db: np.ndarray, step_hz: float, resolution_hz: float, shaft_hz: float,
                     specs: tuple[FamilySpec, ...], *, harmonics: int, tolerance: float, line_db: float,
                     gate_db: float, sideband_weight: float, sidebands_from_fundamental: bool = False,
-                    excess: np.ndarray | None = None) -> EvidenceMatrix:
+                    excess: np.ndarray | None = None, shaft_present: dict[int, np.ndarray] | None = None
+                    ) -> EvidenceMatrix:
     """Score every family of ``specs`` in every row of ``snr_db``.
 
     Parameters
@@ -263,6 +283,9 @@ def family_evidence(snr_db: np.ndarray, step_hz: float, resolution_hz: float, sh
     excess : ndarray, shape (rows, k), optional
         ``line_excess(snr_db, round(1.5·resolution_hz/step_hz), line_db)`` if the caller has it (one per
         stack serves the families and their decoys).
+    shaft_present : dict int → ndarray of bool (rows,), optional
+        Whether shaft harmonic n shows a line in each row (before masking): where it does not, the window
+        of a family whose order lies near n is not clipped at the midpoint (`fundamental_window`).
 
     Returns
     -------
@@ -278,20 +301,35 @@ def family_evidence(snr_db: np.ndarray, step_hz: float, resolution_hz: float, sh
     # harmonics: those are computed once per order.
     orders_u, inverse = np.unique(np.array([sp.order for sp in specs]), return_inverse=True)
     n_u = orders_u.size
-    lo = np.empty(n_u, dtype=int)
-    hi = np.empty(n_u, dtype=int)
-    for j, o in enumerate(orders_u):
-        o_lo, o_hi = fundamental_window(float(o), tolerance, shaft_known=not sidebands_from_fundamental)
-        lo[j] = max(1, int(math.floor(o_lo * shaft_hz / step_hz)))
-        hi[j] = max(lo[j] + 1, min(k, int(math.ceil(o_hi * shaft_hz / step_hz)) + 1))
-    width = int((hi - lo).max())
-    cols = lo[:, None] + np.arange(width)[None, :]  # (orders, width)
-    inside = cols < hi[:, None]
-    win = np.where(inside[None], s[:, np.minimum(cols, k - 1)], -np.inf)  # (rows, orders, width)
-    arg = np.argmax(win, axis=2)
-    i0_u = lo[None, :] + arg  # (rows, orders)
-    fund_u = np.take_along_axis(win, arg[..., None], axis=2)[..., 0]
-    fund_u = np.where(np.isfinite(fund_u), fund_u, 0.0)
+
+    def search(shaft_known: bool) -> tuple[np.ndarray, np.ndarray]:
+        """(fundamental bin, its dB) of every row and order, the windows with or without the shaft rule."""
+        lo = np.empty(n_u, dtype=int)
+        hi = np.empty(n_u, dtype=int)
+        for j, o in enumerate(orders_u):
+            o_lo, o_hi = fundamental_window(float(o), tolerance, shaft_known=shaft_known)
+            lo[j] = max(1, int(math.floor(o_lo * shaft_hz / step_hz)))
+            hi[j] = max(lo[j] + 1, min(k, int(math.ceil(o_hi * shaft_hz / step_hz)) + 1))
+        width = int((hi - lo).max())
+        cols = lo[:, None] + np.arange(width)[None, :]  # (orders, width)
+        inside = cols < hi[:, None]
+        win = np.where(inside[None], s[:, np.minimum(cols, k - 1)], -np.inf)  # (rows, orders, width)
+        arg = np.argmax(win, axis=2)
+        db = np.take_along_axis(win, arg[..., None], axis=2)[..., 0]
+        return lo[None, :] + arg, np.where(np.isfinite(db), db, 0.0)
+
+    i0_u, fund_u = search(not sidebands_from_fundamental)
+    if shaft_present is not None and not sidebands_from_fundamental:
+        # Where the nearest shaft harmonic shows no line in a row, the whole slip window is searched.
+        nearest = np.array([round(float(o)) for o in orders_u])
+        absent = np.zeros((rows, n_u), dtype=bool)
+        for j, n_h in enumerate(nearest):
+            if n_h >= 1 and n_h in shaft_present:
+                absent[:, j] = ~np.asarray(shaft_present[n_h], dtype=bool)
+        if absent.any():
+            i0_w, fund_w = search(False)
+            i0_u = np.where(absent, i0_w, i0_u)
+            fund_u = np.where(absent, fund_w, fund_u)
     # Harmonics and sidebands: the largest bin within ±1.5 resolution bins of each anchored position.
     half = max(1, int(round(1.5 * resolution_hz / step_hz)))
     if excess is None:

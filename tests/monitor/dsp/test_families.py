@@ -115,3 +115,23 @@ def test_block_floor_is_the_median_of_each_block():
     for r in range(3):
         for b in range(5):
             assert np.all(fl[r, 40 * b: 40 * (b + 1)] == np.median(a[r, 40 * b: 40 * (b + 1)]))
+
+
+def test_the_shaft_rule_stands_only_where_the_shaft_line_shows():
+    # 6204 BPFO (3.052 orders) slipped to 3.02: nearer 3·fr than BPFO. With a line at 3·fr in the row the
+    # fault's window stops half-way and the slipped line is the shaft's; with none, the whole slip window
+    # is searched and it is the fault's.
+    step, fr = 0.1, 20.0
+    bpfo = FamilySpec("outer_race", "outer_race", 3.052)
+    s = np.zeros((2, 4000))
+    for r in (0, 1):
+        for h in (1, 2, 3):
+            s[r, int(round(h * 3.02 * fr / step))] = 30.0
+    s[0, int(round(3 * fr / step))] = 25.0  # row 0: the shaft's 3rd harmonic is there too
+    present = {3: np.array([True, False])}
+    kw = dict(harmonics=3, tolerance=0.03, line_db=LINE_DB, gate_db=GATE_DB, sideband_weight=0.5)
+    ev = family_evidence(s, step, step, fr, (bpfo,), shaft_present=present, **kw)
+    assert ev.fundamental_hz[1, 0] == pytest.approx(3.02 * fr, abs=step)  # no shaft line: the fault's
+    assert ev.evidence_db[1, 0] == pytest.approx(3 * (30.0 - LINE_DB))
+    assert ev.fundamental_hz[0, 0] >= 0.5 * (3.052 + 3.0) * fr - step  # shaft line there: not this one
+    assert ev.evidence_db[0, 0] < 1.0

@@ -40,7 +40,7 @@ from scipy import fft as sfft
 from monitor.dsp.block import Block
 from monitor.dsp.envelope import EnvelopeSpectrum, ses_from_rfft
 from monitor.dsp.families import (FamilySpec, block_floor, decoy_specs, family_evidence, family_specs,
-                                  fundamental_window, line_excess, shaft_lines_present, shaft_mask_bins,
+                                  fundamental_window, line_excess, shaft_line_mask, shaft_lines_present,
                                   cage_confirmed_harmonics)
 from monitor.dsp.kurtogram import Kurtogram, kurtogram_from_rfft
 from monitor.dsp.peaks import FamilyMatch, Line, floor_curve, match_family
@@ -499,7 +499,8 @@ def score_band(ses: EnvelopeSpectrum, shaft_hz: float, specs: Sequence[FamilySpe
         present = {n: bool(v[0]) for n, v in shaft_lines_present(
             snr_db, ses.bin_hz, shaft_hz, ses.resolution_hz, near, line_db=20.0 * math.log10(cfg.line_snr),
             accuracy=cfg.shaft_mask_accuracy).items()}
-        mask = shaft_mask_bins(amp.size, ses.bin_hz, shaft_hz, ses.resolution_hz, accuracy=cfg.shaft_mask_accuracy)
+        mask = shaft_line_mask(snr_db, ses.bin_hz, shaft_hz, ses.resolution_hz,
+                               line_db=20.0 * math.log10(cfg.line_snr), accuracy=cfg.shaft_mask_accuracy)[0]
         for n, lo, hi, _ in cage_confirmed_harmonics(
                 snr_db, ses.bin_hz, shaft_hz, ses.resolution_hz, tuple(specs), tolerance=tolerance,
                 harmonics=cfg.harmonics, gate_db=20.0 * math.log10(cfg.gate_snr), accuracy=cfg.shaft_mask_accuracy):
@@ -880,12 +881,13 @@ def search_bands(kg: Kurtogram, geometry: BearingGeometry, shaft_hz: float, cfg:
         near = tuple(sorted({round(f.order) for f in (*families, *decoys) if round(f.order) >= 1}))
         present = shaft_lines_present(snr_db, env.step_hz, shaft_hz, env.step_hz, near,
                                       line_db=20.0 * math.log10(cfg.line_snr), accuracy=cfg.shaft_mask_accuracy)
-        mask = shaft_mask_bins(amp.shape[1], env.step_hz, shaft_hz, env.step_hz, accuracy=cfg.shaft_mask_accuracy)
+        mask = shaft_line_mask(snr_db, env.step_hz, shaft_hz, env.step_hz,
+                               line_db=20.0 * math.log10(cfg.line_snr), accuracy=cfg.shaft_mask_accuracy)
         claimed = cage_confirmed_harmonics(snr_db, env.step_hz, shaft_hz, env.step_hz, families,
                                            tolerance=tolerance, harmonics=cfg.harmonics,
                                            gate_db=20.0 * math.log10(cfg.gate_snr), accuracy=cfg.shaft_mask_accuracy)
         saved = [snr_db[rows, lo:hi].copy() for _, lo, hi, rows in claimed]
-        snr_db[:, mask] = 0.0
+        snr_db[mask] = 0.0
         for (n, lo, hi, rows), values in zip(claimed, saved):
             snr_db[rows, lo:hi] = values  # a ball's line with its cage sidebands, not the shaft's
             if n in present:

@@ -169,6 +169,11 @@ def _decoy_specs(geometry: BearingGeometry, tolerance: float, *, harmonics: int 
     return tuple(out)
 
 
+def _harmonic_bins(c: float, half_hz: float, step_hz: float, n_bins: int) -> tuple[int, int]:
+    """[first, end) of the bins within ±``half_hz`` of ``c`` Hz, widened to the bins straddling the edges."""
+    return max(0, int(math.floor((c - half_hz) / step_hz))), min(n_bins, int(math.ceil((c + half_hz) / step_hz)) + 1)
+
+
 def shaft_mask_bins(n_bins: int, step_hz: float, shaft_hz: float, resolution_hz: float, *,
                     accuracy: float = 0.002, f_max_hz: float | None = None,
                     combs_hz: tuple[float, ...] = ()) -> np.ndarray:
@@ -182,11 +187,46 @@ def shaft_mask_bins(n_bins: int, step_hz: float, shaft_hz: float, resolution_hz:
     mask = np.zeros(n_bins, dtype=bool)
     for f in (shaft_hz, *combs_hz):
         for k in range(1, int(top // f) + 1):
-            c = k * f
-            hw = 1.5 * resolution_hz + accuracy * c
-            lo = max(0, int(math.floor((c - hw) / step_hz)))
-            hi = min(n_bins, int(math.ceil((c + hw) / step_hz)) + 1)
+            lo, hi = _harmonic_bins(k * f, 1.5 * resolution_hz + accuracy * k * f, step_hz, n_bins)
             mask[lo:hi] = True
+    return mask
+
+
+#: A band's envelope carries the shaft's comb where at least this many of its first `COMB_HARMONICS`
+#: harmonics stand (`shaft_line_mask`): looseness, rubs, misalignment modulate at several. One or two
+#: alone are what a fault's own modulation makes (an inner race's turn through the load zone: fr, 2·fr).
+COMB_LINES, COMB_HARMONICS = 3, 8
+
+
+def shaft_line_mask(snr_db: np.ndarray, step_hz: float, shaft_hz: float, resolution_hz: float, *,
+                    line_db: float, accuracy: float = 0.002, comb_lines: int = COMB_LINES) -> np.ndarray:
+    """Boolean mask (rows, k) of a stack of spectra (taken before any mask): the `shaft_mask_bins` region
+    of every shaft harmonic n·fr, in the rows where the shaft's comb is in the envelope (``comb_lines``
+    of its first `COMB_HARMONICS` harmonics stand, `shaft_lines_standing`), and elsewhere only about the
+    harmonics where a line stands.
+
+    Where no comb is there and no line stands at n·fr itself, the region is left open: a line 1–2 bins
+    beside it is not the shaft's (a comb-fixed speed is good to ~1e-4; a shaft line's peak lies within
+    half a bin of n·fr), and it is what a fault whose order lies near an integer puts there (a 6305's
+    BPFO is 3.05 orders, a 6204's BPFI 4.95: in a 2 s record of a 12 Hz shaft, 1.5–2 bins from 3·fr and
+    5·fr). Masking regardless hid such faults at −3 dB. Where the comb is there, a real machine's shaft
+    lines are smeared by its speed's wander and carry companions a few bins off (UESTC: 0.2–0.3 Hz from
+    every harmonic), which are the shaft's too: all of every region is masked (docs/diagnosis.md, "Lines
+    beside a shaft harmonic")."""
+    s = np.atleast_2d(snr_db)
+    rows, k = s.shape
+    if not (shaft_hz > 0 and step_hz > 0):
+        raise InputError("shaft mask needs a positive shaft speed and bin spacing")
+    top = int((k * step_hz) // shaft_hz)
+    present = shaft_lines_standing(s, step_hz, shaft_hz, resolution_hz, tuple(range(1, max(top, COMB_HARMONICS) + 1)),
+                                   line_db=line_db, accuracy=accuracy)
+    comb = sum(present[n].astype(int) for n in range(1, COMB_HARMONICS + 1)) >= comb_lines
+    mask = np.zeros((rows, k), dtype=bool)
+    for n in range(1, top + 1):
+        rows_n = present[n] | comb
+        if rows_n.any():
+            lo, hi = _harmonic_bins(n * shaft_hz, 1.5 * resolution_hz + accuracy * n * shaft_hz, step_hz, k)
+            mask[rows_n, lo:hi] = True
     return mask
 
 
@@ -239,11 +279,33 @@ def shaft_lines_present(snr_db: np.ndarray, step_hz: float, shaft_hz: float, res
     k = s.shape[1]
     out = {}
     for n in harmonics:
-        c = n * shaft_hz
-        hw = 1.5 * resolution_hz + accuracy * c
-        lo = max(0, int(math.floor((c - hw) / step_hz)))
-        hi = min(k, int(math.ceil((c + hw) / step_hz)) + 1)
+        lo, hi = _harmonic_bins(n * shaft_hz, 1.5 * resolution_hz + accuracy * n * shaft_hz, step_hz, k)
         out[int(n)] = (s[:, lo:hi].max(axis=1) >= line_db) if hi > lo else np.zeros(s.shape[0], dtype=bool)
+    return out
+
+
+def shaft_lines_standing(snr_db: np.ndarray, step_hz: float, shaft_hz: float, resolution_hz: float,
+                        harmonics: tuple[int, ...], *, line_db: float, accuracy: float = 0.002) -> dict[int, np.ndarray]:
+    """Whether a line stands at each shaft harmonic n·fr of ``harmonics`` itself in each row of a stack of
+    spectra (rows, k) — before any mask: a local maximum ≥ ``line_db`` among the bins within ±(0.5
+    resolution bin + ``accuracy``·n·fr) of n·fr (the nearest bin at least). Narrower than
+    `shaft_lines_present`: a line whose peak lies further off is another line's (`shaft_line_mask`)."""
+    s = np.atleast_2d(snr_db)
+    rows, k = s.shape
+    out = {}
+    for n in harmonics:
+        c = n * shaft_hz
+        hw = 0.5 * resolution_hz + accuracy * c
+        lo = max(1, int(math.ceil((c - hw) / step_hz)))
+        hi = min(k - 1, int(math.floor((c + hw) / step_hz)) + 1)
+        nearest = int(round(c / step_hz))
+        lo, hi = min(lo, nearest), max(hi, nearest + 1)
+        if lo < 1 or hi > k - 1 or hi <= lo:
+            out[int(n)] = np.zeros(rows, dtype=bool)
+            continue
+        mid = s[:, lo:hi]
+        peak = (mid >= line_db) & (mid >= s[:, lo - 1:hi - 1]) & (mid >= s[:, lo + 1:hi + 1])
+        out[int(n)] = peak.any(axis=1)
     return out
 
 

@@ -234,6 +234,35 @@ def test_a_strong_shaft_harmonic_in_the_envelope_is_no_ball_fault_without_cage_s
     assert d.fault == "healthy", d.reason
 
 
+def test_an_outer_race_beside_a_shaft_harmonic_is_found_where_no_shaft_line_stands():
+    # A 6305's BPFO is 3.05 orders: at 12.77 Hz in 2.2 s its line lies 1.5 bins from 3·fr, inside the
+    # shaft mask's ±1.5 bins. The envelope of the resonance band carries no shaft line (the outer race
+    # is not modulated), so the mask stands aside (monitor.dsp.families.shaft_line_mask) and the fault,
+    # −4 dB wideband, is found on its fundamental.
+    g = lookup_bearing("6305")
+    rng = np.random.default_rng(23)
+    fs, fr, seconds = 25600.0, 12.77, 2.2
+    f = defect_frequencies(g, fr)
+    assert 1.2 < abs(f.bpfo - 3 * fr) * seconds < 1.8  # the case: 1.2–1.8 bins apart
+    x = _impacts(f.bpfo, fr, fs, seconds, -4.0, rng, resonance=9000.0, slip=0.01)
+    d = diagnose_signal(x, fs, g, fr * 1.03)
+    assert d.fault == "outer_race", d.reason
+    assert "bpfo*1" in {e.name for e in d.evidence if e.fault == "outer_race"}
+
+
+def test_a_line_standing_at_a_shaft_harmonic_near_a_defect_order_stays_the_shafts():
+    # The same machine healthy, its envelope modulated at 3·fr alone (a three-lobed journal, a three-jaw
+    # coupling): the line stands at 3·fr itself, 1.5 bins from BPFO, and is masked as the shaft's.
+    g = lookup_bearing("6305")
+    rng = np.random.default_rng(24)
+    fs, fr, seconds = 25600.0, 12.77, 2.2
+    n = int(fs * seconds)
+    t = np.arange(n) / fs
+    x = rng.standard_normal(n) * (1 + 0.5 * np.cos(2 * np.pi * 3 * fr * t)) + _comb(fs, seconds, fr, 8, rng, amp=0.5)
+    d = diagnose_signal(x, fs, g, fr * 1.03)
+    assert d.fault == "healthy", d.reason
+
+
 def test_a_family_at_the_edge_of_its_slip_window_pays_the_slip_prior():
     # The same outer race at its kinematic rate and 2.6 % above it (past a real fault's 1–2 %): the
     # envelope's log-odds is min(E − 12, S − 6)/4 − ½(slip/1.5 %)², the slip read from the line found.

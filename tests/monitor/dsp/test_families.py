@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from monitor.dsp.families import (FamilySpec, block_floor, decoy_specs, family_evidence, family_specs,
-                                  fundamental_window, line_excess, shaft_mask_bins)
+                                  fundamental_window, line_excess, shaft_line_mask, shaft_mask_bins)
 from simulator import lookup_bearing
 from simulator.kinematics import defect_frequencies
 
@@ -38,6 +38,22 @@ def test_shaft_mask_covers_every_harmonic_and_other_combs():
     # Half-width 1.5 resolution bins + 0.2 % of the harmonic: at 100 Hz ±1.7 Hz, not ±3.
     near = np.abs(f - 100.0) <= 1.7
     assert mask[near].all() and not mask[(np.abs(f - 100.0) > 3.0) & (np.abs(f - 100.0) < 5.0)].any()
+
+
+def test_the_shaft_mask_covers_a_comb_but_not_a_line_beside_a_harmonic_where_none_stands():
+    # Rows of 0.25 Hz bins at 0.5 Hz resolution (a 2 s record, zero-padded), fr = 12.5 Hz: 3·fr = 37.5 Hz
+    # is bin 150, its region ±(1.5 resolution bins + 0.2 %) = ±0.825 Hz, bins 146..154 (those it touches).
+    fr, step, res = 12.5, 0.25, 0.5
+    rows = np.zeros((3, 800))
+    rows[0, [int(round(h * fr / step)) for h in range(1, 9)]] = 20.0  # the shaft's comb
+    rows[0, 153] = 20.0                                              # and a line 1.5 bins from 3·fr
+    rows[1, 153] = 20.0                                              # that line alone: a fault's
+    rows[2, 150] = 20.0                                              # a line standing at 3·fr alone
+    mask = shaft_line_mask(rows, step, fr, res, line_db=LINE_DB)
+    region = slice(146, 155)
+    assert mask[0, region].all() and mask[0, 50 - 3:50 + 4].all()  # a comb: every harmonic's region
+    assert not mask[1].any()                                        # nothing stands at any n·fr
+    assert mask[2, region].all() and not mask[2, :146].any() and not mask[2, 155:].any()
 
 
 @pytest.mark.parametrize("bearing", ["6205", "6204", "kankar2011", "6305"])

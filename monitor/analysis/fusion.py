@@ -20,6 +20,9 @@ so the fused probability is reported with the evidence of each part, and two gua
   Healthy against a fault is not treated as a contradiction but left to the summed evidence: the
   envelope cannot tell an outer-race spall from the healthy varying-compliance line (BPFO = VC), and
   the response surface exists to overrule it there;
+* **a third fault** — if the summed fault is the first choice of no part (the envelope ranks one fault
+  first, the classifier another, the sum lands on a third), the verdict is ``unknown``: no part's
+  evidence says it;
 * **out of range** — the classifier abstains when the record's features lie outside its training data
   (`ClassifierAssessor.out_of_range`); if the parts that remain are not decisive (top probability below
   `DECISIVE_P`), the verdict is ``unknown`` with that reason.
@@ -243,6 +246,7 @@ def fused_diagnosis(
     supported = set(env_notes.get("supported", [])) if env_notes.get("detected") else set()
     per_part = {name: _part_probabilities(sc) for name, sc in d.provenance.get("assessor_scores", {}).items() if sc}
     confident = {name: max(p, key=p.get) for name, p in per_part.items() if max(p.values()) >= DISAGREE_P}
+    firsts = {name: max(p, key=p.get) for name, p in per_part.items()}
     # A contradiction is between faults the physics supports: two parts each sure of a different one.
     # Healthy against a fault is the detection question the summed evidence answers (the envelope cannot
     # tell an outer-race spall from the healthy varying-compliance line: BPFO = VC, PAPER.md §2 — the
@@ -267,6 +271,10 @@ def fused_diagnosis(
         reason = (f"parts disagree: the envelope finds {d.fault.replace('_', ' ')} lines ({lines}), the {n} says "
                   f"{lab.replace('_', ' ')} ({per_part[n][lab]:.2f}) and no {lab.replace('_', ' ')} line family "
                   f"stands above its decoys")
+    elif d.fault != "healthy" and len(per_part) > 1 and d.fault not in firsts.values():
+        reason = ("parts disagree: " + ", ".join(f"{n} says {lab.replace('_', ' ')} ({per_part[n][lab]:.2f})"
+                                                for n, lab in firsts.items())
+                  + f"; {d.fault.replace('_', ' ')}, their sum, is no part's first choice")
     clf_notes = notes.get("classifier", {})
     if (reason is None and "classifier" in parts and clf_notes.get("out_of_range") and d.fault != "healthy"
             and d.confidence < DECISIVE_P):

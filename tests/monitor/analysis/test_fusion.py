@@ -126,6 +126,30 @@ def test_strong_disagreement_gives_unknown():
     assert d.fault == "inner_race"
 
 
+def test_a_sum_that_is_no_parts_first_choice_gives_unknown():
+    # Inner-race and ball impacts in one record (simulator.signals, −3 dB each): the envelope detects
+    # both and ranks the inner race first (0.56 against 0.44).
+    from simulator.signals import synthetic_case
+
+    healthy, inner, ball = (synthetic_case(42, label=lab, snr_db=-3.0, knocks=False)
+                            for lab in ("healthy", "inner_race", "ball"))
+    x = inner.x + (ball.x - healthy.x)  # the same background (seed) under both faults
+    args = (x, inner.fs, inner.geometry, inner.nominal_hz)
+    alone = fused_diagnosis(*args, parts=("envelope",))
+    assert alone.fault == "inner_race" and set(alone.provenance["assessor_notes"]["envelope"]["detected"]) == {
+        "inner_race", "ball"}
+    # A part that ranks the ball first may re-rank the two the physics detects: ball.
+    d = fused_diagnosis(*args, parts=("envelope", "classifier"), classifier=FixedOpinion({"ball": 1.5}))
+    assert d.fault == "ball"
+    # A part that ranks an outer race first (p 0.57: no confident contradiction) and the ball second
+    # tips the sum to the ball, which neither part chose: unknown, and the reason says so.
+    d = fused_diagnosis(*args, parts=("envelope", "classifier"),
+                        classifier=FixedOpinion({"outer_race": 2.0, "ball": 1.5}))
+    assert d.fault == "unknown", d.reason
+    assert "envelope says inner race" in d.reason and "classifier says outer race" in d.reason
+    assert "ball, their sum, is no part's first choice" in d.reason
+
+
 def test_no_fault_out_of_no_evidence():
     # A healthy record: the envelope finds no family. A part sure of a ball fault (as the shipped model of
     # issue 15 was on other machines' healthy windows) must not make one: healthy, not unknown either.

@@ -313,26 +313,37 @@ def fit_harmonic_comb(spectrum: np.ndarray, snr_db: np.ndarray, df: float, shaft
     fundamental up, the fit is not pulled by lines that merely come near the comb: an inner-race fault on a
     bearing whose BPFI is near an integer order (4.95 on a 6204) puts BPFI ± k·fr a per cent off k'·fr,
     a comb of its own that the grid cannot tell from the shaft's (each within a bin) but the fit rejects.
-    ``drift`` allows for the speed's wander over a record.
+    ``drift`` allows for the speed's wander over a record. If the fit from the fundamental up takes
+    fewer than two lines, it is run again from the next harmonic up.
 
     Returns (speed Hz, harmonics fitted); the grid's ``shaft_hz`` and () with fewer than two lines.
     """
     top = snr_db.size - 2
-    fr, num, den, used = float(shaft_hz), 0.0, 0.0, []
-    for h in range(1, harmonics + 1):
-        c = int(round(h * fr / df))
-        if c + 1 > top or c < 2:
-            break
-        k = c - 1 + int(np.argmax(snr_db[c - 1:c + 2]))
-        if snr_db[k] < line_db:
-            continue
-        f = line_frequency(spectrum, k, df)
-        if f is None or (used and abs(f - h * fr) > max(0.35 * df, drift * h * fr)):
-            continue
-        num, den = num + h * f, den + h * h
-        fr = num / den
-        used.append(h)
-    return (fr, tuple(used)) if len(used) >= 2 else (float(shaft_hz), ())
+    # From the fundamental up; where that leaves fewer than two lines, from the next harmonic up: a weak
+    # fundamental's interpolated frequency can be most of a bin off (synthetic seed 3026: 10 dB, 0.74
+    # bin), and a fit started there rejected every harmonic after it, leaving the grid's 0.36 % error.
+    first = 1
+    while first < harmonics:
+        fr, num, den, used = float(shaft_hz), 0.0, 0.0, []
+        for h in range(first, harmonics + 1):
+            c = int(round(h * fr / df))
+            if c + 1 > top or c < 2:
+                break
+            k = c - 1 + int(np.argmax(snr_db[c - 1:c + 2]))
+            if snr_db[k] < line_db:
+                continue
+            f = line_frequency(spectrum, k, df)
+            if f is None or (used and abs(f - h * fr) > max(0.35 * df, drift * h * fr)):
+                continue
+            num, den = num + h * f, den + h * h
+            fr = num / den
+            used.append(h)
+        if len(used) >= 2:
+            return fr, tuple(used)
+        if not used:
+            break  # no line stands from here up
+        first = used[0] + 1  # the line that started it, alone: start after it
+    return float(shaft_hz), ()
 
 
 def shaft_comb_speed(spectrum: np.ndarray, floor: np.ndarray, df: float, nominal_hz: float, *,

@@ -52,6 +52,22 @@ def test_comb_speed_is_fixed_by_the_lines_far_inside_a_bin():
         assert s.found and len(s.fitted) >= 4 and abs(s.hz / fr - 1) < 4e-4, (fr, s)
 
 
+def test_a_fundamental_beside_its_place_does_not_spoil_the_fitted_speed():
+    # Harmonics 2–5 clear, and at the fundamental only another tone 0.75 bin above fr (a belt, a
+    # neighbour): started there the fit took no other harmonic and fell back to the grid (0.2–0.4 % off);
+    # started on the next harmonic up it fixes the speed by 2–5.
+    rng = np.random.default_rng(6)
+    fr, seconds = 13.26, 2.74
+    n = int(FS * seconds)
+    t = np.arange(n) / FS
+    df = FS / n
+    x = sum(0.3 * np.sin(2 * np.pi * h * fr * t + rng.uniform(0, 6)) for h in range(2, 6))
+    x = x + 0.05 * np.sin(2 * np.pi * (fr + 0.75 * df) * t) + rng.standard_normal(n)
+    X = sfft.rfft(x)
+    s = shaft_comb_speed(X, floor_curve(np.abs(X), 48), df, fr * 1.05, search=0.08)
+    assert s.found and s.fitted[0] == 2 and abs(s.hz / fr - 1) < 3e-4, s
+
+
 def test_an_inner_race_lattice_near_the_shaft_comb_does_not_move_the_speed():
     # A 6204's BPFI is 4.95 orders: BPFI + k·fr lies 1 % of fr below (5 + k)·fr, inside ±1 bin of a comb
     # 1 % slow. The lattice (strong) and a weak true comb: the speed must stay the shaft's.

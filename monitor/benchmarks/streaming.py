@@ -133,47 +133,49 @@ def _zenoh_rate(progress) -> float:
     return rate
 
 
+_VIEWER = r"""
+import asyncio, json, sys
+import websockets
+async def main(url):
+    async with websockets.connect(url, subprotocols=["foxglove.sdk.v1"], max_size=None) as ws:
+        channels = {}
+        while True:  # every channel is advertised at once on connection (FoxgloveLive.start)
+            msg = await asyncio.wait_for(ws.recv(), 30)
+            if isinstance(msg, str) and json.loads(msg).get("op") == "advertise":
+                channels.update({c["id"]: c["topic"] for c in json.loads(msg)["channels"]})
+                break
+        await ws.send(json.dumps({"op": "subscribe", "subscriptions": [
+            {"id": i, "channelId": c} for i, c in enumerate(channels)]}))
+        print("subscribed", flush=True)
+        stop = asyncio.get_running_loop().run_in_executor(None, sys.stdin.readline)
+        got = 0
+        while not stop.done():
+            try:
+                msg = await asyncio.wait_for(ws.recv(), 0.2)
+            except asyncio.TimeoutError:
+                continue
+            if isinstance(msg, bytes) and msg[:1] == b"\x01":
+                got += 1
+        print(got, flush=True)
+asyncio.run(main(sys.argv[1]))
+"""
+
+
 class _Viewer:
-    """A Foxglove viewer in a thread of its own: connects to ``url`` (the live view), subscribes to every
-    channel advertised and reads until stopped; ``messages`` counts what it got."""
+    """A Foxglove viewer in a process of its own (as a real one is: Foxglove on the engineer's machine, not in
+    the gateway's interpreter): connects to ``url`` (the live view), subscribes to every channel advertised
+    and reads until `close`, which returns how many messages it got."""
 
     def __init__(self, url: str) -> None:
-        import asyncio
-        import threading
-
-        self.url, self.messages, self.subscribed = url, 0, threading.Event()
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=lambda: asyncio.run(self._run()), name="bench-viewer", daemon=True)
-        self._thread.start()
-        if not self.subscribed.wait(30):
+        self._proc = subprocess.Popen([sys.executable, "-c", _VIEWER, url], stdin=subprocess.PIPE,
+                                      stdout=subprocess.PIPE, text=True)
+        if self._proc.stdout.readline().strip() != "subscribed":
+            self._proc.kill()
             raise RuntimeError(f"no Foxglove viewer could subscribe at {url}")
 
-    async def _run(self) -> None:
-        import asyncio
-
-        import websockets
-
-        async with websockets.connect(self.url, subprotocols=["foxglove.sdk.v1"], max_size=None) as ws:
-            channels: dict[int, str] = {}
-            while True:  # every channel is advertised at once on connection (FoxgloveLive.start)
-                msg = await asyncio.wait_for(ws.recv(), 30)
-                if isinstance(msg, str) and json.loads(msg).get("op") == "advertise":
-                    channels.update({c["id"]: c["topic"] for c in json.loads(msg)["channels"]})
-                    break
-            await ws.send(json.dumps({"op": "subscribe", "subscriptions": [
-                {"id": i, "channelId": c} for i, c in enumerate(channels)]}))
-            self.subscribed.set()
-            while not self._stop.is_set():
-                try:
-                    msg = await asyncio.wait_for(ws.recv(), 0.2)
-                except asyncio.TimeoutError:
-                    continue
-                if isinstance(msg, bytes) and msg[:1] == b"\x01":
-                    self.messages += 1
-
-    def close(self) -> None:
-        self._stop.set()
-        self._thread.join(10)
+    def close(self) -> int:
+        out = self._proc.communicate("stop\n", timeout=30)[0]
+        return int(out.split()[-1])
 
 
 def _ingest_rate(progress, waveforms: bool = True, viewer: bool = False) -> float:
@@ -201,7 +203,9 @@ def _ingest_rate(progress, waveforms: bool = True, viewer: bool = False) -> floa
         if viewer:
             from monitor.gateway.foxglove import FoxgloveLive
 
-            d.foxglove_live = FoxgloveLive("127.0.0.1", 0, d.by_key).start()
+            # the configured thinning (foxglove.waveform_max_hz): what a viewer of every channel costs as deployed
+            d.foxglove_live = FoxgloveLive("127.0.0.1", 0, d.by_key,
+                                           waveform_max_hz=cfg.foxglove.waveform_max_hz).start()
             watcher = _Viewer(d.foxglove_live.url)
         rng = np.random.default_rng(1)
         keys = list(d.by_key)
@@ -219,10 +223,11 @@ def _ingest_rate(progress, waveforms: bool = True, viewer: bool = False) -> floa
         d.recorder.close()
         if watcher is not None:
             live = d.foxglove_live
-            watcher.close()  # the viewer leaves first: a server stopped under it is an error of its own
+            received = watcher.close()  # the viewer leaves first: a server stopped under it is an error of its own
             live.stop()
-            progress(f"ingest with a Foxglove viewer on every channel: {live.sent} waveforms sent to it, "
-                     f"{live.dropped} dropped at the hand-off queue, {watcher.messages} received")
+            progress(f"ingest with a Foxglove viewer on every channel: {live.sent} waveforms sent to it "
+                     f"({live.thinned} thinned, at most {live.waveform_max_hz:g}/s a channel), "
+                     f"{live.dropped} dropped at the hand-off queue, {received} received")
         size = sum(f.stat().st_size for f in __import__("pathlib").Path(tmp).glob("*.mcap"))
     rate = n / dt
     what = ("" if waveforms else " (no Foxglove waveforms)") + (" (a Foxglove viewer subscribed)" if viewer else "")

@@ -52,7 +52,9 @@ def run(args: argparse.Namespace) -> int:
         fx = s.get("foxglove") or {}
         if fx.get("enabled"):
             print(f"Foxglove live view {fx['url']}: {fx['clients']} viewers, {fx['subscriptions']} subscriptions, "
-                  f"{fx['messages_sent']} messages sent, {fx['messages_dropped']} dropped (queue full)")
+                  f"{fx['messages_sent']} messages sent, {fx['messages_dropped']} dropped (queue full), "
+                  f"{fx.get('waveforms_thinned', 0)} waveforms thinned (at most {fx.get('waveform_max_hz', '?')}/s "
+                  f"a channel)")
         st = s.get("state_file") or {}
         if st.get("path"):
             print(f"state kept in {st['path']}" + (f", resumed from its copy of {st['resumed_from']}"

@@ -252,6 +252,9 @@ class FoxgloveSection(_Model):
                                 "viewers; when full the newest are dropped (counted): ingest never waits")
     client_queue_messages: int = Field(256, ge=1, le=100_000, description="messages buffered per viewer; a "
                                        "slow viewer loses its oldest (foxglove-sdk's message_backlog_size)")
+    waveform_max_hz: float = Field(1.0, gt=0, le=1000, description="waveforms sent a second per channel at "
+                                   "most (block time; the others are thinned, counted): each costs the gateway "
+                                   "~0.2 ms of CPU (docs/streaming.md, 'Foxglove'); the recording keeps all")
 
 
 class StateSection(_Model):

@@ -373,7 +373,8 @@ class Daemon:
                 self.foxglove_live = FoxgloveLive(f.host, f.port, self.by_key, json_channels=json_channels,
                                                   name=f"bearing-monitor {cfg.gateway.id}",
                                                   queue_messages=f.queue_messages,
-                                                  client_queue_messages=f.client_queue_messages).start()
+                                                  client_queue_messages=f.client_queue_messages,
+                                                  waveform_max_hz=f.waveform_max_hz).start()
             except OSError as exc:  # fail fast: a port in use is a configuration error
                 self.stop()
                 raise InputError(f"foxglove {f.host}:{f.port}: {exc}") from None

@@ -9,6 +9,11 @@ waveforms, the envelope spectra, the diagnoses and the alerts as they happen.
   (`monitor.io.foxglove`) and logs them to the SDK, whose per-viewer queue
   (``foxglove.client_queue_messages``, the SDK's ``message_backlog_size``) drops a slow viewer's oldest
   messages rather than wait for it.
+* Thinned: of each channel's blocks, at most ``foxglove.waveform_max_hz`` a second of block time go to the
+  viewers (1 by default: the latest 0.1 s block, refreshed every second; the recording keeps every block).
+  Measured (docs/streaming.md, "Foxglove"): each waveform sent costs the gateway ~0.2 ms of CPU (encoding,
+  the SDK's framing and send, the GIL hand-offs between our sender thread and the ingest), so a viewer of
+  all 64 channels at the full 10 blocks/s took ~55 % of the unpaced ingest; at 1 a second, ~10 %.
 * Counted in ``status`` (`FoxgloveLive.stats`): viewers, subscriptions, messages sent and dropped.
 * Stopped by `monitor.gateway.daemon.Daemon.stop`: our thread is joined, then the server stops (issue 16: no
   thread of ours outlives the daemon). The SDK's own runtime threads call Python only for the
@@ -66,16 +71,25 @@ class FoxgloveLive:
         (each bearing's diagnosis and alert); others appear with their first message.
     name : the server name a viewer shows.
     queue_messages, client_queue_messages : the bounds above (config ``[foxglove]``).
+    waveform_max_hz : waveforms a second per channel, in block time (``t0``), at most; the others are
+        thinned (counted).
     """
 
     def __init__(self, host: str, port: int, raw_keys, *, json_channels: dict | None = None,
-                 name: str = "bearing-monitor", queue_messages: int = 1024, client_queue_messages: int = 256) -> None:
+                 name: str = "bearing-monitor", queue_messages: int = 1024, client_queue_messages: int = 256,
+                 waveform_max_hz: float = 1.0) -> None:
+        if not waveform_max_hz > 0:
+            raise ValueError(f"waveform_max_hz must be > 0, got {waveform_max_hz!r}")
         self.host, self.requested_port, self.name = host, port, name
         self.raw_keys = list(raw_keys)
         self.json_channels = dict(json_channels or {})
         # parsed once: the ingest looks its waveform channel up per block
         self._waveform_topic = {k: keys.waveform_key(k) for k in self.raw_keys}
         self.client_queue_messages = client_queue_messages
+        self.waveform_max_hz = waveform_max_hz
+        # a block starting less than this after the last one sent is thinned (1 ms slack: t0 rounding)
+        self._waveform_period_ns = round(1e9 / waveform_max_hz) - 1_000_000
+        self._last_sent_t0: dict[str, int] = {}  # raw key -> t0 of its last block handed to the sender
         self._queue: queue.Queue = queue.Queue(queue_messages)
         self._channels: dict[str, Any] = {}
         self._lock = threading.Lock()  # channel creation from the analysis threads
@@ -83,7 +97,7 @@ class FoxgloveLive:
         self._server = None
         self._context = None
         self._thread: threading.Thread | None = None
-        self.sent = self.dropped = self.errors = 0
+        self.sent = self.dropped = self.errors = self.thinned = 0
         self.port: int | None = None
         self._stopped = False  # a window still in an analysis thread at stop is not offered any more
 
@@ -173,10 +187,18 @@ class FoxgloveLive:
             self.dropped += 1
 
     def offer_raw(self, key: str, payload: bytes, header) -> None:
-        """A raw block (from the ingest thread): queued for its waveform channel if a viewer subscribed."""
+        """A raw block (from the ingest thread): queued for its waveform channel if a viewer subscribed and
+        the channel's last block sent started at least 1 / ``waveform_max_hz`` before it (else thinned)."""
         ch = self._channels.get(self._waveform_topic.get(key, ""))
-        if ch is not None and ch.has_sinks():
-            self._offer((ch, None, payload, header))
+        if ch is None or not ch.has_sinks():
+            return
+        last = self._last_sent_t0.get(key)
+        # a t0 before the last one sent (a restarted publisher, a replay from the start) starts afresh
+        if last is not None and 0 <= header.t0_ns - last < self._waveform_period_ns:
+            self.thinned += 1
+            return
+        self._last_sent_t0[key] = header.t0_ns
+        self._offer((ch, None, payload, header))
 
     def offer_spectrum(self, key: str, data: bytes, log_time_ns: int) -> None:
         """A window's encoded envelope spectrum (from an analysis thread)."""
@@ -213,6 +235,7 @@ class FoxgloveLive:
         clients, subscriptions = self._subs.counts()
         return {"enabled": True, "url": self.url, "clients": clients, "subscriptions": subscriptions,
                 "messages_sent": self.sent, "messages_dropped": self.dropped, "errors": self.errors,
+                "waveforms_thinned": self.thinned, "waveform_max_hz": self.waveform_max_hz,
                 "queue": self._queue.qsize(), "queue_max": self._queue.maxsize,
                 "client_queue_messages": self.client_queue_messages}
 

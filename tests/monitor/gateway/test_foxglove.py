@@ -263,3 +263,38 @@ def test_foxglove_address_parses(text, expected):
 def test_a_malformed_foxglove_address_is_one_line_and_exit_2(text, says):
     out = subprocess.run(BIN + ["run", "--embedded", "--foxglove", text], capture_output=True, text=True, timeout=60)
     assert out.returncode == 2 and says in out.stderr and len(out.stderr.strip().splitlines()) == 1, out.stderr
+
+
+def test_live_waveforms_are_thinned_to_the_configured_rate_in_block_time():
+    """FoxgloveLive sends a channel's block only if it starts 1 / waveform_max_hz after the last one sent
+    (block time, t0), counts the others, and starts afresh when t0 goes back (a restarted publisher)."""
+    from monitor.gateway.foxglove import FoxgloveLive
+
+    key = keys.raw_key("s", "m", "b", "x")
+    live = FoxgloveLive("127.0.0.1", 0, [key], waveform_max_hz=2.0).start()
+
+    async def view() -> list[int]:
+        async with websockets.connect(live.url, subprotocols=[SUBPROTOCOL]) as ws:
+            chans = await _advertised(ws, {keys.waveform_key(key)}, time.monotonic() + 30)
+            await ws.send(json.dumps({"op": "subscribe", "subscriptions": [
+                {"id": 1, "channelId": chans[keys.waveform_key(key)]["id"]}]}))
+            assert await asyncio.to_thread(wait_for, lambda: live._subs.counts() == (1, 1), 30)
+            x = np.zeros(100)
+            # 0.1 s blocks: t0 = 0.0 ... 1.1 s, then back to 0 (sent: 0.0, 0.5, 1.0 and the restart)
+            for seq, t in enumerate([*range(12), 0]):
+                p = wire.encode_array(x, 1000.0, 10**18 + t * 10**8, seq)
+                live.offer_raw(key, p, wire.decode_header(p))
+            times = []
+            while len(times) < 4:
+                msg = await asyncio.wait_for(ws.recv(), 30)
+                if isinstance(msg, bytes) and msg[0] == 0x01:
+                    times.append(struct.unpack_from("<IQ", msg, 1)[1])
+            return times
+
+    try:
+        with ThreadPoolExecutor(1) as pool:  # see embedded_run: an event loop of its own
+            times = pool.submit(asyncio.run, view()).result()
+    finally:
+        live.stop()
+    assert [(t - 10**18) // 10**8 for t in times] == [0, 5, 10, 0]
+    assert live.thinned == 9 and live.stats()["waveforms_thinned"] == 9

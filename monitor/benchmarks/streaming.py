@@ -207,6 +207,10 @@ def _ingest_rate(progress, waveforms: bool = True, viewer: bool = False) -> floa
             d.foxglove_live = FoxgloveLive("127.0.0.1", 0, d.by_key,
                                            waveform_max_hz=cfg.foxglove.waveform_max_hz).start()
             watcher = _Viewer(d.foxglove_live.url)
+            # the SDK applies a subscription after the viewer sent it: timed from when all of them hold
+            deadline = time.monotonic() + 30
+            while d.foxglove_live.stats()["subscriptions"] < 2 * channels and time.monotonic() < deadline:
+                time.sleep(0.01)
         rng = np.random.default_rng(1)
         keys = list(d.by_key)
         seconds = 3

@@ -198,7 +198,9 @@ class RecordingSection(_Model):
     segment_max_age_s: float = Field(3600, gt=0)
     retention_max_mb: float | None = Field(10_240, gt=0)
     flush_interval_s: float = Field(1.0, gt=0, le=60)
-    compression: Literal["zstd", "lz4", "none"] = "zstd"
+    compression: Literal["zstd", "lz4", "none"] = Field(
+        "lz4", description="of the MCAP chunks: lz4 (default) takes ~1/10 of zstd's CPU on float32 waveforms "
+        "for ~5 % more disk on sensor data; zstd (level 3) saves that 5 % (docs/streaming.md, 'Foxglove')")
     record_raw: bool = True
     foxglove: bool = Field(True, description="beside each raw channel its waveform, and each window's envelope "
                            "spectrum, in protobuf (monitor.io.foxglove): what Foxglove plots; ~2 more bytes per "

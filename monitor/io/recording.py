@@ -4,8 +4,8 @@
 diagnoses, alerts and features as JSON channels (``jsonschema`` schemas from the pydantic models, which
 Foxglove/Lichtblick can decode and plot), beside each raw channel its waveform in protobuf and each
 window's envelope spectrum (`monitor.io.foxglove`: what Foxglove's Plot panel draws), and a metadata record ``bearing-monitor`` with the bearing and
-sensor configuration at the start of every segment, so each segment is self-describing. Chunks are zstd
-compressed and flushed at least every ``flush_interval_s`` (1 s), by the writing thread or by a small
+sensor configuration at the start of every segment, so each segment is self-describing. Chunks are lz4
+(or zstd) compressed and flushed at least every ``flush_interval_s`` (1 s), by the writing thread or by a small
 background flusher when writes pause; segments rotate by size and age; the oldest finished segments are
 deleted to keep the total under ``retention_max_bytes``.
 
@@ -116,6 +116,11 @@ class Recorder:
         Delete the oldest finished segments (with this prefix) while the directory's total exceeds it.
     flush_interval_s : float
         Longest time a written message may sit in memory; bounds what a SIGKILL loses.
+    compression : {"lz4", "zstd", "none"}
+        Of the chunks. lz4 by default: sensor samples are noise to a compressor, and zstd (the mcap writer's
+        level 3) spent ~380 µs on a 51.2 kHz block's float32 waveform, in the ingest thread, to save 24 % of
+        it on white noise and ~7 % on the rig's signal; lz4 takes ~30 µs and stores such data as it is (a
+        recording ~5 % larger on rig data, ~26 % on the benchmark's noise; docs/streaming.md, "Foxglove").
     retry_s : float
         While degraded (a write failed: disk full, I/O error), try to open a new segment this often.
     salvage_on_start : bool
@@ -128,7 +133,7 @@ class Recorder:
     def __init__(self, directory: str | os.PathLike, *, metadata: dict[str, Any] | None = None,
                  prefix: str = "bearing-monitor", segment_max_bytes: int = 256 << 20,
                  segment_max_age_s: float = 3600.0, retention_max_bytes: int | None = None,
-                 flush_interval_s: float = 1.0, compression: str = "zstd", chunk_size: int = 1 << 20,
+                 flush_interval_s: float = 1.0, compression: str = "lz4", chunk_size: int = 1 << 20,
                  salvage_on_start: bool = True, retry_s: float = 1.0, waveforms: bool = True) -> None:
         if flush_interval_s <= 0 or segment_max_bytes <= 0 or segment_max_age_s <= 0:
             raise RecordingError("flush_interval_s, segment_max_bytes and segment_max_age_s must be > 0")

@@ -8,11 +8,13 @@ import { open } from "node:fs/promises";
 
 import { McapIndexedReader } from "@mcap/core";
 import { decompress } from "fzstd";
+import lz4 from "lz4js";
 import protobuf from "protobufjs";
 import descriptor from "protobufjs/ext/descriptor/index.js";
 
 const decompressHandlers = {
   zstd: (data, size) => decompress(data, new Uint8Array(Number(size))),
+  lz4: (data, size) => lz4.decompress(data, Number(size)),  // an LZ4 frame, as mcap writers store it
 };
 
 function fileReadable(handle, size) {

@@ -232,13 +232,14 @@ def test_mcap_core_reads_the_embedded_recording_waveforms_and_spectra(embedded_r
             assert s["bpfo_lines_hz"][0] == pytest.approx(s["bpfo_hz"], rel=1e-6) and s["shaft_hz"] > 0
 
 
-def test_mcap_core_decodes_waveforms_to_the_samples_that_went_in(tmp_path, mcap_node):
+@pytest.mark.parametrize("compression", ["lz4", "zstd"])  # the default and the other compressing choice
+def test_mcap_core_decodes_waveforms_to_the_samples_that_went_in(tmp_path, mcap_node, compression):
     """Known samples, recorded by our writer: @mcap/core + protobufjs give them back within the int16
     quantisation (half a step, ``scale / 2``, plus float32's rounding of the product, 2**-24 relative)."""
     rng = np.random.default_rng(18)
     key, fs = keys.raw_key("t", "m", "b", "x"), 25_600.0
     sent = [rng.normal(scale=3.0, size=2560) for _ in range(5)]
-    with Recorder(tmp_path) as rec:
+    with Recorder(tmp_path, compression=compression) as rec:
         for seq, x in enumerate(sent):
             rec.write_raw(key, wire.encode_array(x, fs, 10**18 + seq * 10**8, seq))
     got = mcap_node(sorted(tmp_path.glob("*.mcap")))["waveforms"][keys.waveform_key(key)]

@@ -4,15 +4,18 @@
 - ``zenoh_msgs_per_s_10kb``: 10 KiB raw blocks from a publisher *process* to a subscriber session of this
   process over loopback TCP (publisher congestion control BLOCK: nothing dropped).
 - ``ingest_channels_51k2``: how many 51.2 kHz channels (0.1 s blocks, 10 per second) the daemon's ingest
-  path sustains — wire validation, sequence checks, MCAP recording (zstd), windowing — measured as the
-  unpaced rate of `Daemon.handle` in its single ingest thread combined with the zenoh receive rate above
-  as if both ran serially on one interpreter (they share the GIL): ``1 / (1/handle + 1/zenoh) / 10``. Analysis is not part of it (its windows are queued and,
+  path sustains — wire validation, sequence checks, MCAP recording (the default lz4 chunks), windowing —
+  measured as the unpaced rate of `Daemon.handle` in its single ingest thread combined with the zenoh
+  receive rate above as if both ran serially on one interpreter (they share the GIL):
+  ``1 / (1/handle + 1/zenoh) / 10``. Analysis is not part of it (its windows are queued and,
   under overload, dropped and counted: ingest never waits for analysis). With the recording's Foxglove
   waveform channel (the default); ``ingest_channels_51k2_no_foxglove`` without it
   (``recording.foxglove = false``), measured in the same run, alternately, and ``ingest_foxglove_ratio`` the
   ratio of the two handle rates (issue 18: what the second copy costs the ingest).
-  ``ingest_live_view_ratio``: the handle rate with the live view on and a Foxglove viewer subscribed to
-  every channel, over the rate without (the recorded copy off in both; best of two each).
+  ``ingest_live_view_ratio``: the handle rate with the live view on and a Foxglove viewer (a websockets
+  client in a process of its own, as Foxglove is on another machine) subscribed to every channel, at the
+  default thinning (``foxglove.waveform_max_hz``, 1 a second per channel), over the rate without (the
+  recorded copy off in both). The three kinds of run in turn, three rounds, the best of three each.
 - ``ingest_64ch_blocks_lost``: the target load run for real: 64 channels at 51.2 kHz for 4 s, paced in
   real time by another process, into a daemon that records and runs the real analysis; blocks sent minus
   blocks recorded (0 = none lost). ``ingest_64ch_windows_dropped``: analysis windows shed (counted) meanwhile.
@@ -136,14 +139,13 @@ def _zenoh_rate(progress) -> float:
 _VIEWER = r"""
 import asyncio, json, sys
 import websockets
-async def main(url):
+async def main(url, expect):
     async with websockets.connect(url, subprotocols=["foxglove.sdk.v1"], max_size=None) as ws:
         channels = {}
-        while True:  # every channel is advertised at once on connection (FoxgloveLive.start)
+        while len(channels) < expect:  # advertised on connection, in messages of at most 100 channels
             msg = await asyncio.wait_for(ws.recv(), 30)
             if isinstance(msg, str) and json.loads(msg).get("op") == "advertise":
                 channels.update({c["id"]: c["topic"] for c in json.loads(msg)["channels"]})
-                break
         await ws.send(json.dumps({"op": "subscribe", "subscriptions": [
             {"id": i, "channelId": c} for i, c in enumerate(channels)]}))
         print("subscribed", flush=True)
@@ -157,17 +159,17 @@ async def main(url):
             if isinstance(msg, bytes) and msg[:1] == b"\x01":
                 got += 1
         print(got, flush=True)
-asyncio.run(main(sys.argv[1]))
+asyncio.run(main(sys.argv[1], int(sys.argv[2])))
 """
 
 
 class _Viewer:
     """A Foxglove viewer in a process of its own (as a real one is: Foxglove on the engineer's machine, not in
-    the gateway's interpreter): connects to ``url`` (the live view), subscribes to every channel advertised
-    and reads until `close`, which returns how many messages it got."""
+    the gateway's interpreter): connects to ``url`` (the live view), subscribes to all ``channels`` it
+    advertises and reads until `close`, which returns how many messages it got."""
 
-    def __init__(self, url: str) -> None:
-        self._proc = subprocess.Popen([sys.executable, "-c", _VIEWER, url], stdin=subprocess.PIPE,
+    def __init__(self, url: str, channels: int) -> None:
+        self._proc = subprocess.Popen([sys.executable, "-c", _VIEWER, url, str(channels)], stdin=subprocess.PIPE,
                                       stdout=subprocess.PIPE, text=True)
         if self._proc.stdout.readline().strip() != "subscribed":
             self._proc.kill()
@@ -198,7 +200,8 @@ def _ingest_rate(progress, waveforms: bool = True, viewer: bool = False) -> floa
         d.recorder = None
         from monitor.io.recording import Recorder
 
-        d.recorder = Recorder(tmp, metadata=cfg.recording_metadata(), waveforms=waveforms)
+        d.recorder = Recorder(tmp, metadata=cfg.recording_metadata(), waveforms=waveforms,
+                              compression=cfg.recording.compression)  # the default: lz4
         watcher = None
         if viewer:
             from monitor.gateway.foxglove import FoxgloveLive
@@ -206,10 +209,13 @@ def _ingest_rate(progress, waveforms: bool = True, viewer: bool = False) -> floa
             # the configured thinning (foxglove.waveform_max_hz): what a viewer of every channel costs as deployed
             d.foxglove_live = FoxgloveLive("127.0.0.1", 0, d.by_key,
                                            waveform_max_hz=cfg.foxglove.waveform_max_hz).start()
-            watcher = _Viewer(d.foxglove_live.url)
+            watcher = _Viewer(d.foxglove_live.url, 2 * channels)  # a waveform and a spectrum per channel
             # the SDK applies a subscription after the viewer sent it: timed from when all of them hold
             deadline = time.monotonic() + 30
-            while d.foxglove_live.stats()["subscriptions"] < 2 * channels and time.monotonic() < deadline:
+            while d.foxglove_live.stats()["subscriptions"] < 2 * channels:
+                if time.monotonic() > deadline:
+                    raise RuntimeError(f"the viewer holds {d.foxglove_live.stats()['subscriptions']} of "
+                                       f"{2 * channels} subscriptions after 30 s")
                 time.sleep(0.01)
         rng = np.random.default_rng(1)
         keys = list(d.by_key)
@@ -361,21 +367,22 @@ def run(progress) -> dict[str, float]:
     logging.getLogger("bearing_monitor.daemon").setLevel(logging.ERROR)  # alerts of the load are not news
     out = _codec(progress)
     zrate = _zenoh_rate(progress)
-    # with and without the Foxglove waveform copy, alternately (the machine drifts): the best of two each
-    rates = {True: [], False: []}
-    for waveforms in (False, True, False, True):
-        rates[waveforms].append(_ingest_rate(progress, waveforms))
-    irate, plain = max(rates[True]), max(rates[False])
-    # A connected viewer (the live view), the recorded copy off in both: alternately, best of two each.
-    watched = []
+    # Without the Foxglove waveform copy, with it, and (the copy off) with a viewer of the live view, in
+    # turn, three rounds (the machine drifts, and another job's burst can halve one ~0.2 s run): the best
+    # of three each.
     try:
         import websockets  # noqa: F401  (the viewer's client: a test extra)
-
-        for _ in range(2):
-            watched.append(_ingest_rate(progress, waveforms=False, viewer=True))
-        out["ingest_live_view_ratio"] = max(watched) / plain
+        kinds = [(False, False), (True, False), (False, True)]
     except ImportError:
         progress("ingest with a Foxglove viewer: skipped (the websockets package is not installed)")
+        kinds = [(False, False), (True, False)]
+    rates: dict[tuple[bool, bool], list[float]] = {k: [] for k in kinds}
+    for _ in range(3):
+        for waveforms, viewer in kinds:
+            rates[waveforms, viewer].append(_ingest_rate(progress, waveforms, viewer))
+    irate, plain = max(rates[True, False]), max(rates[False, False])
+    if (False, True) in rates:
+        out["ingest_live_view_ratio"] = max(rates[False, True]) / plain
     out["zenoh_msgs_per_s_10kb"] = zrate
     out["ingest_blocks_per_s_51k2"] = irate
     out["ingest_channels_51k2"] = 1.0 / (1.0 / zrate + 1.0 / irate) / 10.0

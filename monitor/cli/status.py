@@ -53,8 +53,7 @@ def run(args: argparse.Namespace) -> int:
         if fx.get("enabled"):
             print(f"Foxglove live view {fx['url']}: {fx['clients']} viewers, {fx['subscriptions']} subscriptions, "
                   f"{fx['messages_sent']} messages sent, {fx['messages_dropped']} dropped (queue full), "
-                  f"{fx.get('waveforms_thinned', 0)} waveforms thinned (at most {fx.get('waveform_max_hz', '?')}/s "
-                  f"a channel)")
+                  f"{fx['waveforms_thinned']} waveforms thinned (at most {fx['waveform_max_hz']:g}/s a channel)")
         st = s.get("state_file") or {}
         if st.get("path"):
             print(f"state kept in {st['path']}" + (f", resumed from its copy of {st['resumed_from']}"

@@ -199,8 +199,8 @@ class RecordingSection(_Model):
     retention_max_mb: float | None = Field(10_240, gt=0)
     flush_interval_s: float = Field(1.0, gt=0, le=60)
     compression: Literal["zstd", "lz4", "none"] = Field(
-        "lz4", description="of the MCAP chunks: lz4 (default) takes ~1/10 of zstd's CPU on float32 waveforms "
-        "for ~5 % more disk on sensor data; zstd (level 3) saves that 5 % (docs/streaming.md, 'Foxglove')")
+        "lz4", description="of the MCAP chunks: lz4 (default) takes ~1/7 of zstd's CPU on sensor data and "
+        "the float32 waveforms, for ~8 % more disk; zstd (level 3) saves those 8 % (docs/streaming.md, 'Foxglove')")
     record_raw: bool = True
     foxglove: bool = Field(True, description="beside each raw channel its waveform, and each window's envelope "
                            "spectrum, in protobuf (monitor.io.foxglove): what Foxglove plots; ~2 more bytes per "
@@ -255,8 +255,8 @@ class FoxgloveSection(_Model):
     client_queue_messages: int = Field(256, ge=1, le=100_000, description="messages buffered per viewer; a "
                                        "slow viewer loses its oldest (foxglove-sdk's message_backlog_size)")
     waveform_max_hz: float = Field(1.0, gt=0, le=1000, description="waveforms sent a second per channel at "
-                                   "most (block time; the others are thinned, counted): each costs the gateway "
-                                   "~0.2 ms of CPU (docs/streaming.md, 'Foxglove'); the recording keeps all")
+                                   "most (block time; the others are thinned, counted): each took ~0.16 ms from "
+                                   "the unpaced ingest (docs/streaming.md, 'Foxglove'); the recording keeps all")
 
 
 class StateSection(_Model):

@@ -11,10 +11,13 @@ waveforms, the envelope spectra, the diagnoses and the alerts as they happen.
   messages rather than wait for it.
 * Thinned: of each channel's blocks, at most ``foxglove.waveform_max_hz`` a second of block time go to the
   viewers (1 by default: the latest 0.1 s block, refreshed every second; the recording keeps every block).
-  Measured (docs/streaming.md, "Foxglove"): each waveform sent costs the gateway ~0.2 ms of CPU (encoding,
-  the SDK's framing and send, the GIL hand-offs between our sender thread and the ingest), so a viewer of
-  all 64 channels at the full 10 blocks/s took ~55 % of the unpaced ingest; at 1 a second, ~10 %.
-* Counted in ``status`` (`FoxgloveLive.stats`): viewers, subscriptions, messages sent and dropped.
+  Measured (docs/streaming.md, "Foxglove"): each waveform sent took ~0.16 ms from the unpaced ingest
+  (~0.09 ms of the daemon process's CPU: encoding, the SDK's framing and sending; the rest GIL hand-offs
+  between our sender thread and the ingest thread), so a viewer of all 64 channels at the full 10
+  blocks/s cost ~54 % of the unpaced ingest, at 1 a second ~6 %. Thinned in the ingest thread, before
+  the hand-off: a thinned block costs a dict lookup and a comparison.
+* Counted in ``status`` (`FoxgloveLive.stats`): viewers, subscriptions, messages sent, dropped (queue full)
+  and thinned.
 * Stopped by `monitor.gateway.daemon.Daemon.stop`: our thread is joined, then the server stops (issue 16: no
   thread of ours outlives the daemon). The SDK's own runtime threads call Python only for the
   subscription callbacks, which do nothing but count under a lock, and foxglove-sdk shuts its runtime

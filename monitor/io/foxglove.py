@@ -4,8 +4,9 @@ code of ours, so that the Plot panel draws them. The recorder writes them beside
 (`monitor.io.recording.Recorder`), the live view serves them (`monitor.gateway.foxglove`).
 
 Why protobuf, not JSON (measured on 60 s of the rig's 25.6 kHz channel, 0.1 s blocks, zstd chunks as the
-recorder writes them; docs/streaming.md, "Foxglove"): the float32 copy adds ~354 MB per channel-hour to the
-raw channel's 182 MB, JSON (six significant digits) ~463 MB; encoding a block takes ~11 µs here against
+recorder wrote them then; docs/streaming.md, "Foxglove"): the float32 copy adds ~354 MB per channel-hour to
+the raw channel's 182 MB (with today's default lz4 chunks, stored as is: 370 to 186), JSON (six
+significant digits) ~463 MB; encoding a block takes ~11 µs here against
 ~0.9 ms for JSON. float32 holds an int16 sample times its scale to 6e-8 relative, far inside the
 quantisation step (the int16 count is recoverable exactly: ``round(sample / scale)``).
 

@@ -117,10 +117,11 @@ class Recorder:
     flush_interval_s : float
         Longest time a written message may sit in memory; bounds what a SIGKILL loses.
     compression : {"lz4", "zstd", "none"}
-        Of the chunks. lz4 by default: sensor samples are noise to a compressor, and zstd (the mcap writer's
-        level 3) spent ~380 µs on a 51.2 kHz block's float32 waveform, in the ingest thread, to save 24 % of
-        it on white noise and ~7 % on the rig's signal; lz4 takes ~30 µs and stores such data as it is (a
-        recording ~5 % larger on rig data, ~26 % on the benchmark's noise; docs/streaming.md, "Foxglove").
+        Of the chunks. lz4 by default: sensor samples are mostly noise to a compressor, and zstd (the mcap
+        writer's level 3) spent ~380 µs on a 51.2 kHz block's float32 waveform, in the ingest thread, to save
+        24 % of it on white noise and ~7 % on the rig's signal; lz4 takes ~30 µs and stores such data as it
+        is (a recording ~8 % larger on the rig's data, ~26 % on the benchmark's white noise; compression
+        CPU 0.8 s instead of 5.6 s a channel-hour at 25.6 kHz; docs/streaming.md, "Foxglove").
     retry_s : float
         While degraded (a write failed: disk full, I/O error), try to open a new segment this often.
     salvage_on_start : bool

@@ -122,6 +122,11 @@ class Recorder:
         24 % of it on white noise and ~7 % on the rig's signal; lz4 takes ~30 µs and stores such data as it
         is (a recording ~8 % larger on the rig's data, ~26 % on the benchmark's white noise; compression
         CPU 0.8 s instead of 5.6 s a channel-hour at 25.6 kHz; docs/streaming.md, "Foxglove").
+    chunk_size : int
+        Bytes of messages a chunk holds before it is compressed and written. 256 KiB: with 1 MiB chunks the
+        writer's buffers (its BytesIO, the copy it takes, the compressed copy) came from fresh pages every
+        chunk, ~21 page faults a 51.2 kHz block with the waveform copy (7 without), none at 384 KiB or less;
+        the recorder alone wrote ~1.6x the blocks per second at 256 KiB, for 0.3 % more bytes with lz4.
     retry_s : float
         While degraded (a write failed: disk full, I/O error), try to open a new segment this often.
     salvage_on_start : bool
@@ -134,7 +139,7 @@ class Recorder:
     def __init__(self, directory: str | os.PathLike, *, metadata: dict[str, Any] | None = None,
                  prefix: str = "bearing-monitor", segment_max_bytes: int = 256 << 20,
                  segment_max_age_s: float = 3600.0, retention_max_bytes: int | None = None,
-                 flush_interval_s: float = 1.0, compression: str = "lz4", chunk_size: int = 1 << 20,
+                 flush_interval_s: float = 1.0, compression: str = "lz4", chunk_size: int = 256 << 10,
                  salvage_on_start: bool = True, retry_s: float = 1.0, waveforms: bool = True) -> None:
         if flush_interval_s <= 0 or segment_max_bytes <= 0 or segment_max_age_s <= 0:
             raise RecordingError("flush_interval_s, segment_max_bytes and segment_max_age_s must be > 0")
@@ -485,7 +490,7 @@ def _salvage_copy(src: Path, tmp: Path, schema_ids: dict[int, int], channel_ids:
     with open(src, "rb") as f, open(tmp, "wb") as g:
         writer = Writer(g)
         writer.start(profile=PROFILE, library="bearing-monitor salvage")
-        # 1 GiB: larger than any chunk we write (1 MiB) or metadata, so only a corrupt length hits it.
+        # 1 GiB: larger than any chunk we write (256 KiB) or metadata, so only a corrupt length hits it.
         # CRCs checked: zstd stores incompressible (noisy) data raw, so a damaged chunk may still decompress.
         reader = StreamReader(f, record_size_limit=1 << 30, validate_crcs=True)
         try:

@@ -198,7 +198,9 @@ class RecordingSection(_Model):
     segment_max_age_s: float = Field(3600, gt=0)
     retention_max_mb: float | None = Field(10_240, gt=0)
     flush_interval_s: float = Field(1.0, gt=0, le=60)
-    compression: Literal["zstd", "lz4", "none"] = "zstd"
+    compression: Literal["zstd", "lz4", "none"] = Field(
+        "lz4", description="of the MCAP chunks: lz4 (default) takes ~1/7 of zstd's CPU on sensor data and "
+        "the float32 waveforms, for ~8 % more disk; zstd (level 3) saves those 8 % (docs/streaming.md, 'Foxglove')")
     record_raw: bool = True
     foxglove: bool = Field(True, description="beside each raw channel its waveform, and each window's envelope "
                            "spectrum, in protobuf (monitor.io.foxglove): what Foxglove plots; ~2 more bytes per "
@@ -252,6 +254,9 @@ class FoxgloveSection(_Model):
                                 "viewers; when full the newest are dropped (counted): ingest never waits")
     client_queue_messages: int = Field(256, ge=1, le=100_000, description="messages buffered per viewer; a "
                                        "slow viewer loses its oldest (foxglove-sdk's message_backlog_size)")
+    waveform_max_hz: float = Field(1.0, gt=0, le=1000, description="waveforms sent a second per channel at "
+                                   "most (block time; the others are thinned, counted): each took ~0.16 ms from "
+                                   "the unpaced ingest (docs/streaming.md, 'Foxglove'); the recording keeps all")
 
 
 class StateSection(_Model):

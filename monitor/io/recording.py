@@ -420,7 +420,8 @@ class Recorder:
         return self._segment.path if self._segment else None
 
     def close(self) -> Path | None:
-        """Finish the current segment (summary + footer, renamed to ``.mcap``); idempotent."""
+        """Finish the current segment (summary + footer, renamed to ``.mcap``) and the segments a write
+        failure abandoned that the flusher has not salvaged yet; idempotent."""
         with self._lock:
             if self._closed:
                 return None
@@ -431,6 +432,14 @@ class Recorder:
                 self._degrade(exc)
                 path = None
         self._stop.set()
+        if self._flusher is not threading.current_thread():
+            self._flusher.join(timeout=60.0)  # a salvage it is in the middle of finishes first
+        # A stop soon after the disk took writes again found the abandoned segment still a .part (the flusher
+        # salvages one per period): salvaged here, so a clean stop leaves finished files only. One that
+        # still has no room stays a .part, for the salvage of the next start.
+        pending, self._broken = self._broken, []
+        for part in pending:
+            self._salvage_broken(part)
         try:
             self._enforce_retention()
         except OSError:

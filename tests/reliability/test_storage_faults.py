@@ -78,7 +78,9 @@ def test_disk_full_while_recording_degrades_keeps_alerting_and_resumes(tmp_path,
         assert d.wait_ready()
         with make_transport("virtual", channel="disk-full") as tx:
             feed(tx, range(20))  # 1 s recorded normally
-            assert wait_for(lambda: d.recorder.stats.raw_blocks == 20 and d.recorder.stats.flushes >= 1)
+            assert wait_for(lambda: d.recorder.stats.raw_blocks == 20)
+            flushed = d.recorder.stats.flushes
+            assert wait_for(lambda: d.recorder.stats.flushes > flushed)  # all 20 on disk (0.2 s flushes)
             Disk.full = True
             feed(tx, range(20, 80), amplitude=5.0)  # 3 s of a loud (faulty) bearing while the disk is full
             assert wait_for(lambda: d.status()["recording"]["state"] == "degraded", 5)
@@ -182,7 +184,10 @@ def recorded(tmp_path_factory):
 
 
 def replay(path: Path):
-    return subprocess.run(BIN + ["replay", str(path), "--json"], capture_output=True, text=True, cwd=REPO, timeout=60)
+    # --workers 0: the analysis in the replay's thread (worker processes are tested in test_daemon.py); each
+    # process would load the models again, ~5 s of the ~10 s a replay took here.
+    return subprocess.run(BIN + ["replay", str(path), "--json", "--workers", "0"], capture_output=True, text=True,
+                          cwd=REPO, timeout=60)
 
 
 def _raw_blocks_in_chunks_ending_by(data: bytes, offset: int) -> int:

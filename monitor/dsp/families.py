@@ -336,13 +336,11 @@ def cage_confirmed_harmonics(snr_db: np.ndarray, step_hz: float, shaft_hz: float
                 continue
             seen.add(n)
             c = n * shaft_hz
-            hw = 1.5 * resolution_hz + accuracy * c
-            lo, hi = max(0, int(math.floor((c - hw) / step_hz))), min(k, int(math.ceil((c + hw) / step_hz)) + 1)
+            lo, hi = _harmonic_bins(c, 1.5 * resolution_hz + accuracy * c, step_hz, k)
             both = np.ones(rows, dtype=bool)
             for side in (-1.0, 1.0):
-                f = c + side * spec.sideband_order * shaft_hz
                 w = 1.5 * resolution_hz + tolerance * spec.sideband_order * shaft_hz  # the cage slips too
-                a, b = max(0, int(math.floor((f - w) / step_hz))), min(k, int(math.ceil((f + w) / step_hz)) + 1)
+                a, b = _harmonic_bins(c + side * spec.sideband_order * shaft_hz, w, step_hz, k)
                 both &= (s[:, a:b].max(axis=1) >= gate_db) if b > a else False
             if hi > lo and both.any():
                 out.append((n, lo, hi, both))
@@ -397,7 +395,6 @@ def family_evidence(snr_db: np.ndarray, step_hz: float, resolution_hz: float, sh
     if s.ndim != 2 or s.shape[1] < 8:
         raise InputError(f"family evidence needs a (rows, bins) stack of spectra, got shape {s.shape}")
     rows, k = s.shape
-    n_spec = len(specs)
     r = np.arange(rows)[:, None]
     # Specs that share a fundamental order (a decoy in its three sideband kinds) share its search and
     # harmonics: those are computed once per order.

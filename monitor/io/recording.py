@@ -46,7 +46,8 @@ PROFILE = "bearing-monitor"
 PART_SUFFIX = ".part"
 
 KIND_RAW, KIND_JSON, KIND_PROTOBUF = "raw", "json", "protobuf"
-_KIND_OF_ENCODING = {RAW_MESSAGE_ENCODING: KIND_RAW, "protobuf": KIND_PROTOBUF}
+_ENCODING_OF_KIND = {KIND_RAW: RAW_MESSAGE_ENCODING, KIND_JSON: JSON_ENCODING, KIND_PROTOBUF: "protobuf"}
+_KIND_OF_ENCODING = {enc: kind for kind, enc in _ENCODING_OF_KIND.items()}
 log = logging.getLogger("bearing_monitor.recording")
 
 
@@ -248,7 +249,7 @@ class Recorder:
                 data = json.dumps(schema or {"type": "object"}).encode()
                 sid = seg.writer.register_schema(schema_name, "jsonschema", data)
             seg.schemas[schema_name] = sid
-        encoding = {KIND_RAW: RAW_MESSAGE_ENCODING, KIND_PROTOBUF: "protobuf"}.get(kind, JSON_ENCODING)
+        encoding = _ENCODING_OF_KIND[kind]
         cid = seg.writer.register_channel(topic, encoding, sid, {"kind": kind})
         seg.channels[topic] = cid
         return cid
@@ -432,14 +433,14 @@ class Recorder:
                 self._degrade(exc)
                 path = None
         self._stop.set()
-        if self._flusher is not threading.current_thread():
-            self._flusher.join(timeout=60.0)  # a salvage it is in the middle of finishes first
+        self._flusher.join(timeout=60.0)  # a salvage it is in the middle of finishes first
         # A stop soon after the disk took writes again found the abandoned segment still a .part (the flusher
         # salvages one per period): salvaged here, so a clean stop leaves finished files only. One that
-        # still has no room stays a .part, for the salvage of the next start.
-        pending, self._broken = self._broken, []
-        for part in pending:
-            self._salvage_broken(part)
+        # still has no room (or a flusher still busy after the wait) stays a .part, for the next start.
+        if not self._flusher.is_alive():
+            pending, self._broken = self._broken, []
+            for part in pending:
+                self._salvage_broken(part)
         try:
             self._enforce_retention()
         except OSError:

@@ -245,8 +245,8 @@ def fused_diagnosis(
     env_notes = notes.get("envelope", {})
     supported = set(env_notes.get("supported", [])) if env_notes.get("detected") else set()
     per_part = {name: _part_probabilities(sc) for name, sc in d.provenance.get("assessor_scores", {}).items() if sc}
-    confident = {name: max(p, key=p.get) for name, p in per_part.items() if max(p.values()) >= DISAGREE_P}
     firsts = {name: max(p, key=p.get) for name, p in per_part.items()}
+    confident = {name: lab for name, lab in firsts.items() if per_part[name][lab] >= DISAGREE_P}
     # A contradiction is between faults the physics supports: two parts each sure of a different one.
     # Healthy against a fault is the detection question the summed evidence answers (the envelope cannot
     # tell an outer-race spall from the healthy varying-compliance line: BPFO = VC, PAPER.md §2 — the

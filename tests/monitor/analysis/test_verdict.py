@@ -26,6 +26,14 @@ def _comb(fs, seconds, fr, harmonics, rng, amp=0.3):
     return sum(amp / h * np.sin(2 * np.pi * h * fr * t + rng.uniform(0, 6)) for h in range(1, harmonics + 1))
 
 
+def _modulated_noise(fs, seconds, fr, modulation, rng, comb_amp):
+    """White noise amplitude-modulated by ``modulation(t)`` plus an 8-harmonic shaft comb: a healthy machine
+    whose envelope carries shaft-related lines."""
+    n = int(fs * seconds)
+    t = np.arange(n) / fs
+    return rng.standard_normal(n) * modulation(t) + _comb(fs, seconds, fr, 8, rng, amp=comb_amp)
+
+
 def test_comb_speed_finds_the_true_speed_of_a_nominal_one():
     rng = np.random.default_rng(0)
     fr = 17.3
@@ -55,7 +63,8 @@ def test_comb_speed_is_fixed_by_the_lines_far_inside_a_bin():
 def test_a_fundamental_beside_its_place_does_not_spoil_the_fitted_speed():
     # Harmonics 2–5 clear, and at the fundamental only another tone 0.75 bin above fr (a belt, a
     # neighbour): started there the fit took no other harmonic and fell back to the grid (0.2–0.4 % off);
-    # started on the next harmonic up it fixes the speed by 2–5.
+    # started on the next harmonic up it fixes the speed by 2–5: 1e-6 to 1.1e-4 off over seeds 6–15. Bound
+    # 3e-4, a tenth of the grid's error.
     rng = np.random.default_rng(6)
     fr, seconds = 13.26, 2.74
     n = int(FS * seconds)
@@ -168,12 +177,8 @@ def test_shaft_harmonics_with_a_slipping_neighbour_are_no_fault_on_a_near_intege
     g = lookup_bearing("6204")
     rng = np.random.default_rng(11)
     fs, seconds, fr = 20000.0, 8.0, 17.35
-    n = int(fs * seconds)
-    t = np.arange(n) / fs
-    carrier = rng.standard_normal(n)
-    mod = 1 + 0.3 * sum(np.cos(2 * np.pi * k * fr * t) / k for k in range(1, 8)) \
-        + 0.2 * sum(np.cos(2 * np.pi * k * fr * 1.004 * t) / k for k in range(1, 8))
-    x = carrier * mod + _comb(fs, seconds, fr, 8, rng, amp=1.0)
+    x = _modulated_noise(fs, seconds, fr, lambda t: 1 + 0.3 * sum(np.cos(2 * np.pi * k * fr * t) / k for k in range(1, 8))
+                         + 0.2 * sum(np.cos(2 * np.pi * k * fr * 1.004 * t) / k for k in range(1, 8)), rng, 1.0)
     d = diagnose_signal(x, fs, g, 1000 / 60)
     assert d.fault == "healthy", d.reason
 
@@ -242,10 +247,8 @@ def test_a_strong_shaft_harmonic_in_the_envelope_is_no_ball_fault_without_cage_s
     g = lookup_bearing("6203")
     rng = np.random.default_rng(22)
     fs, fr, seconds = 20000.0, 38.1, 2.0
-    n = int(fs * seconds)
-    t = np.arange(n) / fs
-    mod = 1 + 0.15 * sum(np.cos(2 * np.pi * k * fr * t) / k for k in range(1, 9)) + 0.4 * np.cos(2 * np.pi * 4 * fr * t)
-    x = rng.standard_normal(n) * mod + _comb(fs, seconds, fr, 8, rng, amp=0.5)
+    x = _modulated_noise(fs, seconds, fr, lambda t: 1 + 0.15 * sum(np.cos(2 * np.pi * k * fr * t) / k for k in range(1, 9))
+                         + 0.4 * np.cos(2 * np.pi * 4 * fr * t), rng, 0.5)
     d = diagnose_signal(x, fs, g, fr * 0.96)
     assert d.fault == "healthy", d.reason
 
@@ -272,9 +275,7 @@ def test_a_line_standing_at_a_shaft_harmonic_near_a_defect_order_stays_the_shaft
     g = lookup_bearing("6305")
     rng = np.random.default_rng(24)
     fs, fr, seconds = 25600.0, 12.77, 2.2
-    n = int(fs * seconds)
-    t = np.arange(n) / fs
-    x = rng.standard_normal(n) * (1 + 0.5 * np.cos(2 * np.pi * 3 * fr * t)) + _comb(fs, seconds, fr, 8, rng, amp=0.5)
+    x = _modulated_noise(fs, seconds, fr, lambda t: 1 + 0.5 * np.cos(2 * np.pi * 3 * fr * t), rng, 0.5)
     d = diagnose_signal(x, fs, g, fr * 1.03)
     assert d.fault == "healthy", d.reason
 

@@ -289,15 +289,30 @@ class EnvelopeAssessor:
             z_best, pick = -math.inf, fams[0]
             for fam in fams:
                 fe = best[fam][0]
-                z = min(fe.evidence_db - cfg.detect_db, sig[fam] - margin) / cfg.db_per_nat
+                evidence_db = fe.evidence_db
+                if not pinned and sum(ln.snr >= cfg.line_snr for ln in fe.match.harmonics) < 2:
+                    # Without a fixed speed the fundamental is the largest bin of a ±11 % window and its
+                    # sidebands are placed by it: a line there with two lines beside it is a modulated
+                    # tone as often as a fault. A fault is a train of impacts, whose envelope spectrum is
+                    # a comb of harmonics: with no second harmonic standing, only the fundamental counts.
+                    evidence_db = min(evidence_db, _excess(fe.match.harmonics[:1], 20.0 * math.log10(cfg.line_snr)))
+                z = min(evidence_db - cfg.detect_db, sig[fam] - margin) / cfg.db_per_nat
                 # Slip: with the speed known, a fundamental's offset from its kinematic frequency is the
-                # fault's slip (1–2 %), a Gaussian prior of s.d. half the slip tolerance: −½(slip/σ)² nats,
-                # −2 at the window's edge. Without it each family carries its own speed: no prior.
-                slip = (abs(fe.match.harmonics[0].found_hz / fe.match.expected_hz - 1.0)
-                        if pinned and fe.match.harmonics and fe.match.expected_hz > 0 else 0.0)
-                z -= 0.5 * (slip / (0.5 * cfg.slip_tolerance)) ** 2
+                # fault's slip plus the error of the nominal geometry, a Gaussian prior: −½(offset/σ)² nats.
+                # The rolling elements slip behind the kinematic cage speed, never ahead of it, so slip
+                # lowers FTF, BPFO = Z·FTF and the ball's spin and raises BPFI = Z·(fr − FTF) (Randall &
+                # Antoni 2011 §2.1: 1–2 %): on that side σ is half the slip tolerance (−2 nats at the
+                # window's edge). On the other side only the geometry's error moves the line (a contact
+                # angle under axial load, a pitch or ball diameter a few tenths of a mm off: < 1 %), σ a
+                # quarter of it: a comb 3 % below BPFI (−8 nats) is not an inner race. Without a fixed
+                # speed each family carries its own: no prior.
+                offset = (fe.match.harmonics[0].found_hz / fe.match.expected_hz - 1.0
+                          if pinned and fe.match.harmonics and fe.match.expected_hz > 0 else 0.0)
+                sigma = cfg.slip_tolerance * (0.5 if offset * SLIP_SIGN[fam] >= 0 else 0.25)
+                z -= 0.5 * (offset / sigma) ** 2
+                slip = abs(offset)
                 notes["families"][fam] = {
-                    "evidence_db": round(fe.evidence_db, 2), "significance_db": round(sig[fam], 2),
+                    "evidence_db": round(evidence_db, 2), "significance_db": round(sig[fam], 2),
                     "null_db": round(null[fam], 2), "slip": round(slip, 4), "gated": fe.gated,
                     "explained_away": list(fe.explained_away),
                     "band_hz": [round(b, 1) for b in best[fam][1].band_hz],
@@ -548,6 +563,8 @@ def spectrum_peaks(ses: EnvelopeSpectrum, amplitude: np.ndarray, floor: np.ndarr
 
 
 _SB_NAME = {"plain": "fr", "fr": "fr", "ftf": "ftf"}
+# The direction slip moves each family's fundamental from its kinematic frequency (`EnvelopeAssessor`).
+SLIP_SIGN = {"outer_race": -1.0, "inner_race": 1.0, "ball": -1.0, "ball_bsf": -1.0, "cage": -1.0}
 #: Line names of each family in the evidence (``bpfo*2``, ``bpfi*1-fr``, ``two_bsf*1+ftf``, ...).
 LINE_NAME = {"outer_race": "bpfo", "inner_race": "bpfi", "ball": "two_bsf", "ball_bsf": "bsf", "cage": "ftf"}
 

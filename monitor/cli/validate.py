@@ -11,6 +11,7 @@ without being required. The exit status is 1 if a required file is wrong.
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 
 from monitor.cli._output import print_json, table
@@ -28,6 +29,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="instead of DATA_DIR: N phenomenological records (simulator.signals; healthy, outer, "
                         "inner, ball in turn, SNR -20..0 dB, nominal speed up to 5 %% off, knocks)")
     p.add_argument("--seed", type=int, default=1000, help="first seed of the synthetic set (default 1000)")
+    p.add_argument("--window", type=float, default=None, metavar="SECONDS",
+                   help="cut every file into consecutive windows of SECONDS (as the daemon analyses a stream: "
+                        "1 s by default there) and score each; counts the false alarms on healthy windows "
+                        "first. Exit 0 whatever the score (the required-file bar is for whole files)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=run)
 
@@ -79,6 +84,56 @@ def run_synthetic(args: argparse.Namespace) -> int:
     return 0
 
 
+def run_windows(args: argparse.Namespace, entries, geometry) -> int:
+    """Score the verdict on consecutive windows of every file (``--window``): healthy windows first."""
+    from monitor.analysis.diagnosis import diagnose_signal
+    from monitor.analysis.pipeline import analyse_window
+    from monitor.io.readers import read_recording
+    from simulator import InputError
+
+    if not (math.isfinite(args.window) and args.window > 0):
+        raise InputError(f"--window must be a positive number of seconds, got {args.window!r}")
+    rows, alarms = [], []
+    for i, e in enumerate(entries, 1):
+        rec = read_recording(e.path, e.channel, e.fs)
+        n = int(round(args.window * rec.fs))
+        if n < 32 or n > rec.samples.size:
+            raise InputError(f"{e.path.name}: a {args.window:g} s window is {n} samples; the file has "
+                             f"{rec.samples.size}")
+        count = {"right": 0, "healthy": 0, "unknown": 0, "wrong": 0}
+        for k in range(rec.samples.size // n):
+            print(f"[validate] {i}/{len(entries)} {e.path.name} window {k + 1}/{rec.samples.size // n}",
+                  file=sys.stderr, flush=True)
+            x = rec.samples[k * n:(k + 1) * n]
+            d = (analyse_window(x, rec.fs, geometry, e.rpm / 60.0) if args.fused
+                 else diagnose_signal(x, rec.fs, geometry, e.rpm / 60.0))
+            kind = ("right" if d.fault == e.label else d.fault if d.fault in ("healthy", "unknown") else "wrong")
+            count[kind] += 1
+            if e.label == "healthy" and d.fault != "healthy":
+                alarms.append({"file": e.path.name, "window": k, "start_s": round(k * n / rec.fs, 3),
+                               "verdict": d.fault, "reason": d.reason})
+        rows.append({"file": e.path.name, "label": e.label, "windows": sum(count.values()), **count})
+    healthy = [r for r in rows if r["label"] == "healthy"]
+    faulty = [r for r in rows if r["label"] != "healthy"]
+    summary = {
+        "window_s": args.window, "verdict": "fused" if args.fused else "envelope",
+        "healthy_windows": sum(r["windows"] for r in healthy), "false_alarms": len(alarms),
+        "fault_windows": sum(r["windows"] for r in faulty), "fault_windows_right": sum(r["right"] for r in faulty),
+        "fault_windows_wrong_fault": sum(r["wrong"] for r in faulty),
+    }
+    if args.json:
+        print_json({**summary, "files": rows, "false_alarm_windows": alarms})
+        return 0
+    print(table([(r["file"], r["label"], r["windows"], r["right"], r["healthy"], r["unknown"], r["wrong"])
+                 for r in rows], ["file", "label", "windows", "right", "healthy", "unknown", "wrong fault"]))
+    print(f"\n{args.window:g} s windows ({summary['verdict']}): false alarms {summary['false_alarms']}/"
+          f"{summary['healthy_windows']} healthy windows; faults right {summary['fault_windows_right']}/"
+          f"{summary['fault_windows']}, a wrong fault named {summary['fault_windows_wrong_fault']}")
+    for a in alarms:
+        print(f"  false alarm: {a['file']} at {a['start_s']:g} s: {a['verdict']}: {a['reason']}")
+    return 0
+
+
 def required(label: str, fault_size_in: str) -> bool:
     """Whether the issue's bar requires this file to be right."""
     if label == "ball":
@@ -100,6 +155,8 @@ def run(args: argparse.Namespace) -> int:
         raise InputError("give DATA_DIR (a folder with manifest.csv) or --synthetic N")
     geometry = lookup_bearing(args.bearing)
     entries = read_manifest(args.data_dir)
+    if args.window is not None:
+        return run_windows(args, entries, geometry)
     results = []
     for i, e in enumerate(entries, 1):
         label = e.label

@@ -9,6 +9,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from scipy import fft as sfft
+from scipy import signal
 
 from monitor.analysis.diagnosis import diagnose_signal
 from monitor.dsp.peaks import floor_curve
@@ -280,25 +281,57 @@ def test_a_line_standing_at_a_shaft_harmonic_near_a_defect_order_stays_the_shaft
     assert d.fault == "healthy", d.reason
 
 
-def test_a_family_at_the_edge_of_its_slip_window_pays_the_slip_prior():
-    # The same outer race at its kinematic rate and 2.6 % above it (past a real fault's 1–2 %): the
-    # envelope's log-odds is min(E − 12, S − 6)/4 − ½(slip/1.5 %)², the slip read from the line found.
+@pytest.mark.parametrize("fault, rate, sigma", [("outer_race", 1.0, 0.015), ("outer_race", 0.974, 0.015),
+                                               ("outer_race", 1.026, 0.0075), ("inner_race", 1.026, 0.015),
+                                               ("inner_race", 0.974, 0.0075)])
+def test_a_family_off_its_kinematic_rate_pays_the_slip_prior_of_that_side(fault, rate, sigma):
+    # The same race fault at its kinematic rate and 2.6 % off it (past a real fault's 1–2 %): the envelope's
+    # log-odds is min(E − 12, S − 6)/4 − ½(offset/σ)², the offset read from the line found. Slip lowers
+    # BPFO and raises BPFI: on that side σ = 1.5 %; on the other only the geometry's error moves a line,
+    # σ = 0.75 %, so the same 2.6 % costs four times as much.
     g = lookup_bearing("6205")
     fs, fr, seconds = 12000.0, 29.5, 4.0
-    scores = {}
-    for rate in (1.0, 1.026):
-        x = _impacts(defect_frequencies(g, fr).bpfo * rate, fr, fs, seconds, -12.0, np.random.default_rng(31),
-                     slip=0.002)
-        d = diagnose_signal(x, fs, g, fr)
-        note = d.provenance["assessor_notes"]["envelope"]["families"]["outer_race"]
-        assert note["slip"] == pytest.approx(rate - 1.0, abs=0.002)
-        z = min(note["evidence_db"] - 12.0, note["significance_db"] - 6.0) / 4.0
-        prior = 0.5 * (note["slip"] / 0.015) ** 2
-        assert d.provenance["assessor_scores"]["envelope"]["outer_race"] == pytest.approx(z - prior, abs=0.02)
-        scores[rate] = prior
-    # The slips read within ±0.2 %: the prior at most ½(0.2/1.5)² ≈ 0.009 nats at the kinematic rate, at
-    # least ½(2.4/1.5)² ≈ 1.28 at 2.6 %.
-    assert scores[1.0] < 0.009 and scores[1.026] > 1.28
+    f = defect_frequencies(g, fr)
+    rng = np.random.default_rng(31)
+    if fault == "outer_race":
+        x = _impacts(f.bpfo * rate, fr, fs, seconds, -12.0, rng, slip=0.002)
+    else:
+        x = _impacts(f.bpfi * rate, fr, fs, seconds, -9.0, rng, slip=0.002, modulation_hz=fr, depth=0.5)
+    d = diagnose_signal(x, fs, g, fr)
+    note = d.provenance["assessor_notes"]["envelope"]["families"][fault]
+    assert note["slip"] == pytest.approx(abs(rate - 1.0), abs=0.002)
+    z = min(note["evidence_db"] - 12.0, note["significance_db"] - 6.0) / 4.0
+    prior = 0.5 * (note["slip"] / sigma) ** 2
+    assert d.provenance["assessor_scores"]["envelope"][fault] == pytest.approx(z - prior, abs=0.02)
+    # The offsets read within ±0.2 %: the prior at most ½(0.2/1.5)² ≈ 0.009 nats at the kinematic rate, at
+    # least ½(2.4/1.5)² ≈ 1.28 at 2.6 % on the slip's side and ½(2.4/0.75)² ≈ 5.1 on the other.
+    assert prior < 0.009 if rate == 1.0 else prior > (1.28 if sigma == 0.015 else 5.1)
+
+
+@pytest.mark.parametrize("seed", [1, 2, 3])
+def test_without_a_shaft_comb_a_lone_modulated_line_is_not_a_fault(seed):
+    # Band noise whose squared envelope carries one tone near 2·BSF with its ±FTF sidebands and no
+    # harmonic (a modulated tone, not a train of impacts), and no shaft comb, so the speed is not fixed.
+    # The line and its sidebands gave `ball` (13–16 dB of evidence) before the rule that, without a fixed
+    # speed, a family with no second harmonic standing counts its fundamental alone (~10 dB: healthy).
+    g = lookup_bearing("6205")
+    fs, fr, seconds = 12000.0, 29.5, 2.0
+    f = defect_frequencies(g, fr)
+    rng = np.random.default_rng(seed)
+    n = int(fs * seconds)
+    t = np.arange(n) / fs
+    carrier = signal.sosfilt(signal.butter(4, [2500, 3500], "bandpass", fs=fs, output="sos"),
+                             rng.standard_normal(n))
+    f1 = 1.01 * f.two_bsf
+    # sqrt: the squared envelope is then this sum of cosines (≥ 0), with no harmonic of f1.
+    m = 1 + 0.5 * np.cos(2 * np.pi * f1 * t) + 0.25 * (np.cos(2 * np.pi * (f1 - f.ftf) * t)
+                                                       + np.cos(2 * np.pi * (f1 + f.ftf) * t))
+    x = carrier * np.sqrt(m) + 0.3 * rng.standard_normal(n)
+    d = diagnose_signal(x, fs, g, fr)
+    env = d.provenance["assessor_notes"]["envelope"]
+    assert env["margin_db"] == 12.0  # no comb: the speed is free
+    assert d.fault == "healthy", d.reason
+    assert env["families"]["ball"]["evidence_db"] < 12.0
 
 
 def test_cage_rate_lines_alone_are_reported_as_the_ball_set_on_those_lines():

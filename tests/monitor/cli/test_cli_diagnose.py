@@ -124,6 +124,31 @@ def test_validate_scores_and_sets_the_exit_status(capsys, tmp_path):
     one_line_error(*run(capsys, "validate", str(tmp_path / "nowhere")))
 
 
+def test_validate_by_window_counts_false_alarms_on_healthy_windows(capsys, tmp_path):
+    # The bundled normal (48 kHz) and inner-race (12 kHz) samples cut into 1 s windows, as the daemon
+    # analyses a stream: every window is scored, the healthy ones first.
+    for name in ("cwru_ir007_1hp.npz", "cwru_normal_0hp.npz"):
+        shutil.copy(sample(name), tmp_path / name)
+    make_manifest(tmp_path, [
+        ["cwru_ir007_1hp.npz", "X106_DE_time", 12000, 1772, "inner", "0.007"],
+        ["cwru_normal_0hp.npz", "X097_DE_time", 48000, 1796, "normal", ""],
+    ])
+    rc, out, err = run(capsys, "validate", str(tmp_path), "--window", "1", "--json")
+    res = json.loads(out)
+    n_fault = np.load(sample("cwru_ir007_1hp.npz"))["X106_DE_time"].size // 12000
+    n_healthy = np.load(sample("cwru_normal_0hp.npz"))["X097_DE_time"].size // 48000
+    assert rc == 0 and res["window_s"] == 1.0
+    assert [f["windows"] for f in res["files"]] == [n_fault, n_healthy]
+    assert res["healthy_windows"] == n_healthy and res["false_alarms"] == 0 and res["false_alarm_windows"] == []
+    assert res["fault_windows_right"] == n_fault and res["fault_windows_wrong_fault"] == 0
+    # Mislabel the normal file as a fault: its windows are faults missed, not false alarms.
+    make_manifest(tmp_path, [["cwru_normal_0hp.npz", "X097_DE_time", 48000, 1796, "outer", ""]])
+    rc, out, err = run(capsys, "validate", str(tmp_path), "--window", "1")
+    assert rc == 0 and f"false alarms 0/0 healthy windows; faults right 0/{n_healthy}" in out
+    one_line_error(*run(capsys, "validate", str(tmp_path), "--window", "0"))
+    one_line_error(*run(capsys, "validate", str(tmp_path), "--window", "1000"))
+
+
 def test_demo_prints_verdicts(capsys):
     rc, out, err = run(capsys, "demo")
     assert rc == 0

@@ -290,7 +290,8 @@ class EnvelopeAssessor:
             for fam in fams:
                 fe = best[fam][0]
                 evidence_db = fe.evidence_db
-                if not pinned and sum(ln.snr >= cfg.line_snr for ln in fe.match.harmonics) < 2:
+                lone = not pinned and sum(ln.snr >= cfg.line_snr for ln in fe.match.harmonics) < 2
+                if lone:
                     # Without a fixed speed the fundamental is the largest bin of a ±11 % window and its
                     # sidebands are placed by it: a line there with two lines beside it is a modulated
                     # tone as often as a fault. A fault is a train of impacts, whose envelope spectrum is
@@ -303,17 +304,19 @@ class EnvelopeAssessor:
                 # lowers FTF, BPFO = Z·FTF and the ball's spin and raises BPFI = Z·(fr − FTF) (Randall &
                 # Antoni 2011 §2.1: 1–2 %): on that side σ is half the slip tolerance (−2 nats at the
                 # window's edge). On the other side only the geometry's error moves the line (a contact
-                # angle under axial load, a pitch or ball diameter a few tenths of a mm off: < 1 %), σ a
-                # quarter of it: a comb 3 % below BPFI (−8 nats) is not an inner race. Without a fixed
-                # speed each family carries its own: no prior.
+                # angle under axial load, a pitch or ball diameter a few tenths of a mm off: ~1 %), σ a
+                # third of it: a comb 2.9 % below BPFI (−4.2 nats) is not an inner race, while an outer
+                # race with 30 dB of lines 2.6 % above BPFO (a deep-groove bearing under a heavy axial
+                # load) still is. Without a fixed speed each family carries its own: no prior.
                 offset = (fe.match.harmonics[0].found_hz / fe.match.expected_hz - 1.0
                           if pinned and fe.match.harmonics and fe.match.expected_hz > 0 else 0.0)
-                sigma = cfg.slip_tolerance * (0.5 if offset * SLIP_SIGN[fam] >= 0 else 0.25)
-                z -= 0.5 * (offset / sigma) ** 2
-                slip = abs(offset)
+                sigma = cfg.slip_tolerance * (0.5 if offset * SLIP_SIGN[fam] >= 0 else 1.0 / 3.0)
+                slip_nats = 0.5 * (offset / sigma) ** 2
+                z -= slip_nats
                 notes["families"][fam] = {
                     "evidence_db": round(evidence_db, 2), "significance_db": round(sig[fam], 2),
-                    "null_db": round(null[fam], 2), "slip": round(slip, 4), "gated": fe.gated,
+                    "null_db": round(null[fam], 2), "slip": round(abs(offset), 4), "offset": round(offset, 4),
+                    "slip_nats": round(slip_nats, 2), "lone_fundamental": lone, "gated": fe.gated,
                     "explained_away": list(fe.explained_away),
                     "band_hz": [round(b, 1) for b in best[fam][1].band_hz],
                     "found_hz": round(fe.match.harmonics[0].found_hz, 4) if fe.match.harmonics else None}
@@ -776,9 +779,19 @@ def healthy_reason(notes: dict[str, Any], cfg: DiagnosisConfig) -> str:
     name, top = max(fams.items(), key=lambda kv: min(kv[1]["evidence_db"] - cfg.detect_db,
                                                       kv[1]["significance_db"] - margin))
     label = {"ball_bsf": "ball (BSF)"}.get(name, name.replace("_", " "))
-    return (f"no defect family stands out: the closest, {label}, has {top['evidence_db']:.1f} dB of line evidence "
-            f"(needs {cfg.detect_db:g}) and {top['significance_db']:+.1f} dB over the best decoy family "
-            f"(needs {margin:+g})")
+    lone = ("; its fundamental's alone: no second harmonic stands and no comb fixed the speed"
+            if top.get("lone_fundamental") else "")
+    reason = (f"no defect family stands out: the closest, {label}, has {top['evidence_db']:.1f} dB of line "
+              f"evidence (needs {cfg.detect_db:g}{lone}) and {top['significance_db']:+.1f} dB over the best "
+              f"decoy family (needs {margin:+g})")
+    if top["evidence_db"] >= cfg.detect_db and top["significance_db"] >= margin and top.get("slip_nats", 0) > 0:
+        # Both bars cleared: the slip prior is what held it back (EnvelopeAssessor), and the reason says so.
+        side = "above" if top["offset"] > 0 else "below"
+        why = ("further than slip moves a fault" if top["offset"] * SLIP_SIGN[name] >= 0
+               else "where slip never moves a fault")
+        reason += (f", but its fundamental lies {100 * abs(top['offset']):.1f} % {side} its kinematic frequency, "
+                   f"{why} ({top['slip_nats']:.1f} nats against it)")
+    return reason
 
 
 def diagnose_block(block: Block, geometry: BearingGeometry, shaft_hz: float, **kwargs: Any) -> Diagnosis:

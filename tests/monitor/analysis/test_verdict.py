@@ -282,13 +282,13 @@ def test_a_line_standing_at_a_shaft_harmonic_near_a_defect_order_stays_the_shaft
 
 
 @pytest.mark.parametrize("fault, rate, sigma", [("outer_race", 1.0, 0.015), ("outer_race", 0.974, 0.015),
-                                               ("outer_race", 1.026, 0.0075), ("inner_race", 1.026, 0.015),
-                                               ("inner_race", 0.974, 0.0075)])
+                                               ("outer_race", 1.026, 0.01), ("inner_race", 1.026, 0.015),
+                                               ("inner_race", 0.974, 0.01)])
 def test_a_family_off_its_kinematic_rate_pays_the_slip_prior_of_that_side(fault, rate, sigma):
     # The same race fault at its kinematic rate and 2.6 % off it (past a real fault's 1–2 %): the envelope's
     # log-odds is min(E − 12, S − 6)/4 − ½(offset/σ)², the offset read from the line found. Slip lowers
     # BPFO and raises BPFI: on that side σ = 1.5 %; on the other only the geometry's error moves a line,
-    # σ = 0.75 %, so the same 2.6 % costs four times as much.
+    # σ = 1 %, so the same 2.6 % costs 2.25 times as much.
     g = lookup_bearing("6205")
     fs, fr, seconds = 12000.0, 29.5, 4.0
     f = defect_frequencies(g, fr)
@@ -304,8 +304,24 @@ def test_a_family_off_its_kinematic_rate_pays_the_slip_prior_of_that_side(fault,
     prior = 0.5 * (note["slip"] / sigma) ** 2
     assert d.provenance["assessor_scores"]["envelope"][fault] == pytest.approx(z - prior, abs=0.02)
     # The offsets read within ±0.2 %: the prior at most ½(0.2/1.5)² ≈ 0.009 nats at the kinematic rate, at
-    # least ½(2.4/1.5)² ≈ 1.28 at 2.6 % on the slip's side and ½(2.4/0.75)² ≈ 5.1 on the other.
-    assert prior < 0.009 if rate == 1.0 else prior > (1.28 if sigma == 0.015 else 5.1)
+    # least ½(2.4/1.5)² ≈ 1.28 at 2.6 % on the slip's side and ½(2.4/1)² ≈ 2.88 on the other.
+    assert prior < 0.009 if rate == 1.0 else prior > (1.28 if sigma == 0.015 else 2.88)
+    assert note["slip_nats"] == pytest.approx(prior, abs=0.02) and note["offset"] * (rate - 1.0) >= 0
+
+
+def test_a_healthy_verdict_held_back_by_the_slip_prior_says_so():
+    # An inner-race lattice 2.8 % below BPFI (where slip never puts one) that clears both bars: the prior
+    # (½(2.74/1)² ≈ 3.8 nats) makes it healthy, and the reason names the offset instead of the bars alone.
+    g = lookup_bearing("6205")
+    fs, fr = 12000.0, 29.5
+    x = _impacts(defect_frequencies(g, fr).bpfi * 0.972, fr, fs, 4.0, -15.0, np.random.default_rng(31),
+                 slip=0.002, modulation_hz=fr, depth=0.5)
+    d = diagnose_signal(x, fs, g, fr)
+    note = d.provenance["assessor_notes"]["envelope"]["families"]["inner_race"]
+    assert note["evidence_db"] >= 12.0 and note["significance_db"] >= 6.0 and note["offset"] < -0.02
+    assert d.fault == "healthy", d.reason
+    assert d.reason.endswith("% below its kinematic frequency, where slip never moves a fault "
+                             f"({note['slip_nats']:.1f} nats against it)"), d.reason
 
 
 @pytest.mark.parametrize("seed", [1, 2, 3])
@@ -331,7 +347,8 @@ def test_without_a_shaft_comb_a_lone_modulated_line_is_not_a_fault(seed):
     env = d.provenance["assessor_notes"]["envelope"]
     assert env["margin_db"] == 12.0  # no comb: the speed is free
     assert d.fault == "healthy", d.reason
-    assert env["families"]["ball"]["evidence_db"] < 12.0
+    assert env["families"]["ball"]["lone_fundamental"] and env["families"]["ball"]["evidence_db"] < 12.0
+    assert "its fundamental's alone: no second harmonic stands and no comb fixed the speed" in d.reason
 
 
 def test_cage_rate_lines_alone_are_reported_as_the_ball_set_on_those_lines():

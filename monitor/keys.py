@@ -77,6 +77,18 @@ def waveform_key(raw: str) -> str:
     return f"{r.bearing_path}/waveform/{r.axis}"
 
 
+def raw_key_of_waveform(topic: str) -> str | None:
+    """The raw key whose blocks ``topic`` (a `waveform_key`) carries, or None if it is not one."""
+    parts = str(topic).split("/")
+    if len(parts) != 6 or parts[4] != "waveform":
+        return None
+    parts[4] = "accel"
+    try:
+        return parse_raw_key("/".join(parts)).key
+    except KeyExprError:
+        return None
+
+
 def spectrum_key(raw: str) -> str:
     """The squared envelope spectrum of each window of raw key ``raw`` (`monitor.io.foxglove`):
     ``.../envelope_spectrum/<axis>``. A recording and the live view only."""

@@ -9,9 +9,10 @@
   receive rate above as if both ran serially on one interpreter (they share the GIL):
   ``1 / (1/handle + 1/zenoh) / 10``. Analysis is not part of it (its windows are queued and,
   under overload, dropped and counted: ingest never waits for analysis). With the recording's Foxglove
-  waveform channel (the default); ``ingest_channels_51k2_no_foxglove`` without it
-  (``recording.foxglove = false``), measured in the same run, alternately, and ``ingest_foxglove_ratio`` the
-  ratio of the two handle rates (issue 18: what the second copy costs the ingest).
+  waveform channel as the blocks' only copy (the default); ``ingest_channels_51k2_no_foxglove`` with the
+  raw channel instead (``recording.foxglove = false``), measured in the same run, alternately, and
+  ``ingest_foxglove_ratio`` the ratio of the two handle rates (issue 18: what recording each block as its
+  waveform, float32 protobuf, costs the ingest against its raw wire bytes; docs/streaming.md "One copy").
   ``ingest_live_view_ratio``: the handle rate with the live view on and a Foxglove viewer (a websockets
   client in a process of its own, as Foxglove is on another machine) subscribed to every channel, at the
   default thinning (``foxglove.waveform_max_hz``, 1 a second per channel), over the rate without (the
@@ -240,7 +241,7 @@ def _ingest_rate(progress, waveforms: bool = True, viewer: bool = False) -> floa
                      f"{live.dropped} dropped at the hand-off queue, {received} received")
         size = sum(f.stat().st_size for f in __import__("pathlib").Path(tmp).glob("*.mcap"))
     rate = n / dt
-    what = ("" if waveforms else " (no Foxglove waveforms)") + (" (a Foxglove viewer subscribed)" if viewer else "")
+    what = (" (the blocks as Foxglove waveforms)" if waveforms else " (the raw channel)") + (" (a Foxglove viewer subscribed)" if viewer else "")
     progress(f"ingest{what}: {n} blocks ({channels} ch x {seconds} s) "
              f"handled + recorded at {rate:.0f} blocks/s, {size / 1e6:.1f} MB written")
     return rate
@@ -367,7 +368,7 @@ def run(progress) -> dict[str, float]:
     logging.getLogger("bearing_monitor.daemon").setLevel(logging.ERROR)  # alerts of the load are not news
     out = _codec(progress)
     zrate = _zenoh_rate(progress)
-    # Without the Foxglove waveform copy, with it, and (the copy off) with a viewer of the live view, in
+    # The raw channel (no Foxglove waveform), the waveform as the only copy, and (raw) with a viewer of the live view, in
     # turn, three rounds (the machine drifts, and another job's burst can halve one ~0.2 s run): the best
     # of three each.
     try:

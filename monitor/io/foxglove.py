@@ -19,14 +19,18 @@ cannot pass unseen.
 
 Schemas (proto3, package ``bearing_monitor``)::
 
-    message Waveform {                        // one raw block
-      google.protobuf.Timestamp timestamp = 1; // its first sample
+    message Waveform {                        // one raw block: what Foxglove plots, and its wire payload
+      google.protobuf.Timestamp timestamp = 1; // its first sample (the wire's t0_ns)
       double fs_hz = 2;                        // sample rate, Hz
       uint64 seq = 3;                          // block sequence number of the stream
       string units = 4;                        // "m/s^2" or "g"
-      double scale = 5;                        // the wire's int16 step (0 for float32 blocks)
+      double scale = 5;                        // the wire's scale: physical = raw * scale (int16 and float32)
       repeated float samples = 6;              // physical units
-    }
+      uint32 wire_version = 7;                 // the wire format version of the block (1)
+      uint32 dtype = 8;                        // the wire's dtype code: 1 int16, 2 float32
+      uint32 n = 9;                            // samples in the block
+      bytes wire_samples = 10;                 // the wire's sample bytes, only where samples cannot give
+    }                                          //   them back exactly (see `wire_payload`)
     message EnvelopeSpectrum {                // one analysed window
       google.protobuf.Timestamp timestamp = 1; // the window's end (the diagnosis's log time)
       google.protobuf.Timestamp window_start = 2;
@@ -45,6 +49,20 @@ Schemas (proto3, package ``bearing_monitor``)::
       repeated float bpfi_lines_hz = 24;  repeated float bpfi_lines_amplitude = 25;
       repeated float bsf_lines_hz = 26;   repeated float bsf_lines_amplitude = 27;
     }
+
+Until the single-copy layout (issue 18, docs/streaming.md "One copy"), fields 7-10 were not written and
+``scale`` was 0 for float32 blocks: such a waveform always had the raw channel beside it, which readers use.
+
+**The waveform is the recording's only copy of a block** (`monitor.io.recording.Recorder`): `wire_payload`
+rebuilds the very wire bytes from it. int16 blocks: ``samples`` hold ``float32(raw * scale)``, and
+``rint(float64(sample) / scale)`` is ``raw`` exactly: float32 keeps 24 significant bits, so the sample is
+``raw * scale * (1 + e)`` with ``|e| <= 2**-24``, and ``|raw| <= 32768`` makes the error of the quotient at
+most ``2**-9``, far below the half step that rounding forgives (tests/monitor/io/test_waveform_replay.py:
+all 65536 int16 values at several scales). That needs ``raw * scale`` to be a normal float32 for every
+nonzero count: a scale outside [`INT16_EXACT_SCALES`] (not a real sensor's) takes ``wire_samples``.
+float32 blocks with scale 1: ``samples`` are the wire's float32 values, bit for bit. float32 blocks with
+another scale: ``raw * scale`` rounded to float32 loses what no division gets back, so the message carries
+the wire's sample bytes in ``wire_samples`` as well (8 bytes a sample instead of 4).
 
 The ``*_lines_*`` pairs are each family's harmonics k·f (k = 1 … `HARMONICS`, below the spectrum's top)
 and the spectrum's largest value within one point of each: markers the Plot panel draws on the spectrum.
@@ -67,6 +85,9 @@ ENCODING = "protobuf"
 MAX_SPECTRUM_POINTS = 2048
 #: Harmonics of each family marked on the spectrum (the matching's own: DiagnosisConfig.harmonics).
 HARMONICS = 3
+#: int16 scales whose counts the float32 samples give back exactly (module docstring): every nonzero count
+#: times the scale is a normal float32 (>= 2**-126, and 32768 * scale < 2**128). Outside: ``wire_samples``.
+INT16_EXACT_SCALES = (2.0 ** -126, 2.0 ** 112)
 #: The families marked, in field order, and the `Frequencies` key of each.
 LINE_FAMILIES = (("shaft", "shaft_hz"), ("ftf", "ftf"), ("bpfo", "bpfo"), ("bpfi", "bpfi"), ("bsf", "bsf"))
 
@@ -100,8 +121,10 @@ def _file_descriptor_set() -> bytes:
                 m.field.add(name=field, number=number, type=kind, label=f.LABEL_OPTIONAL)
 
     ts, dbl, u64, txt = f.TYPE_MESSAGE, f.TYPE_DOUBLE, f.TYPE_UINT64, f.TYPE_STRING
+    u32, raw = f.TYPE_UINT32, f.TYPE_BYTES
     message("Waveform", [("timestamp", ts), ("fs_hz", dbl), ("seq", u64), ("units", txt), ("scale", dbl),
-                         ("samples", floats)])
+                         ("samples", floats), ("wire_version", u32), ("dtype", u32), ("n", u32),
+                         ("wire_samples", raw)])
     lines = [(f"{name}_lines_{part}", floats) for name, _ in LINE_FAMILIES for part in ("hz", "amplitude")]
     message("EnvelopeSpectrum", [
         ("timestamp", ts), ("window_start", ts), ("units", txt), ("band_low_hz", dbl), ("band_high_hz", dbl),
@@ -179,14 +202,114 @@ def _timestamp(field: int, t_ns: int) -> bytes:
     return _bytes(field, body)
 
 
+def _uint(field: int, value: int) -> bytes:
+    return _key(field, 0) + _varint(value) if value else b""
+
+
+def _samples_exact(h: wire.Header) -> bool:
+    """Whether the float32 ``samples`` of a block with header ``h`` give its wire samples back exactly."""
+    if h.dtype_code == wire.DTYPE_INT16:
+        return INT16_EXACT_SCALES[0] <= h.scale <= INT16_EXACT_SCALES[1]
+    return h.scale == 1.0
+
+
 def waveform_message(payload: bytes | bytearray | memoryview, header: wire.Header | None = None) -> bytes:
     """The `Waveform` message of a raw-block payload (``header``: its `wire.decode_header`, if the caller has
-    it). Samples in physical units as float32; raises `wire.WireError` as the wire decoder does."""
+    it): samples in physical units as float32, and the header fields `wire_payload` rebuilds the payload
+    from (with the wire's sample bytes where the samples cannot give them back). Raises `wire.WireError` as
+    the wire decoder does."""
     h = wire.decode_header(payload) if header is None else header
     samples = wire.decode_samples(payload, h)
-    return b"".join((_timestamp(1, h.t0_ns), _double(2, h.fs), _key(3, 0) + _varint(h.seq) if h.seq else b"",
-                     _text(4, h.units), _double(5, h.scale if h.dtype_code == wire.DTYPE_INT16 else 0.0),
-                     _floats(6, samples)))
+    exact = b"" if _samples_exact(h) else _bytes(10, bytes(memoryview(payload)[wire.HEADER_SIZE:]))
+    return b"".join((_timestamp(1, h.t0_ns), _double(2, h.fs), _uint(3, h.seq), _text(4, h.units),
+                     _double(5, h.scale), _floats(6, samples), _uint(7, h.version), _uint(8, h.dtype_code),
+                     _uint(9, h.n), exact))
+
+
+# -------------------------------------------------------------------------------------------- decoding
+
+class NotAWirePayload(wire.WireError):
+    """A `Waveform` message without the wire fields (written before the single-copy layout, beside the raw
+    channel): the raw channel is the block's copy."""
+
+
+def _read_varint(data: memoryview, i: int) -> tuple[int, int]:
+    shift = v = 0
+    while True:
+        b = data[i]
+        i += 1
+        v |= (b & 0x7F) << shift
+        if b < 0x80:
+            return v, i
+        shift += 7
+        if shift > 63:
+            raise wire.WireError("waveform message: varint longer than 64 bits")
+
+
+def _fields(data: bytes | bytearray | memoryview) -> dict[int, Any]:
+    """The fields of a protobuf message: number -> int (varint), bytes-like (64-bit: 8 bytes; length-
+    delimited: its content). The last occurrence wins, as protobuf's own parser does for scalars."""
+    m = memoryview(data)
+    out: dict[int, Any] = {}
+    i, size = 0, len(m)
+    try:
+        while i < size:
+            k, i = _read_varint(m, i)
+            field, wt = k >> 3, k & 7
+            if wt == 0:
+                out[field], i = _read_varint(m, i)
+            elif wt == 1:
+                out[field], i = m[i:i + 8], i + 8
+            elif wt == 2:
+                n, i = _read_varint(m, i)
+                out[field], i = m[i:i + n], i + n
+            elif wt == 5:
+                out[field], i = m[i:i + 4], i + 4
+            else:
+                raise wire.WireError(f"waveform message: wire type {wt} of field {field} is not protobuf's")
+            if i > size:
+                raise wire.WireError("waveform message: truncated")
+    except IndexError:
+        raise wire.WireError("waveform message: truncated") from None
+    return out
+
+
+def wire_payload(data: bytes | bytearray | memoryview) -> bytes:
+    """The raw-block payload a `Waveform` message was made from, byte for byte (module docstring).
+
+    Raises `NotAWirePayload` for a waveform of the older layout (no wire fields) and `wire.WireError` for a
+    message that does not make a valid payload (the result is checked with `wire.decode_header`)."""
+    f = _fields(data)
+    if 8 not in f or 7 not in f:
+        raise NotAWirePayload("waveform message without the wire fields (the raw channel holds the block)")
+    version, code, n = f[7], f[8], f.get(9, 0)
+    if version != wire.FORMAT_VERSION or code not in (wire.DTYPE_INT16, wire.DTYPE_FLOAT32):
+        raise wire.WireError(f"waveform message: wire version {version}, dtype code {code}: not this reader's")
+    ts = _fields(f.get(1, b""))
+    t0_ns = ts.get(1, 0) * 1_000_000_000 + ts.get(2, 0)
+    fs = struct.unpack("<d", f[2])[0] if 2 in f else 0.0
+    scale = struct.unpack("<d", f[5])[0] if 5 in f else 0.0
+    units = bytes(f.get(4, b"")).decode("utf-8", "replace") or "m/s^2"
+    if 10 in f:
+        body = bytes(f[10])
+    else:
+        samples = np.frombuffer(f.get(6, b""), dtype="<f4")
+        if code == wire.DTYPE_INT16:
+            if not INT16_EXACT_SCALES[0] <= scale <= INT16_EXACT_SCALES[1]:
+                raise wire.WireError(f"waveform message: int16 scale {scale!r} without its wire samples")
+            raw = np.rint(samples.astype(np.float64) / scale)  # in float64: the proof's quotient
+            if raw.size and (raw.max() > 32767 or raw.min() < -32768):
+                raise wire.WireError("waveform message: samples beyond int16 at its scale")
+            body = raw.astype("<i2").tobytes()
+        else:
+            body = samples.tobytes()
+    if units not in wire.UNITS_CODES:
+        raise wire.WireError(f"waveform message: unknown units {units!r}")
+    head = wire.HEADER.pack(wire.MAGIC, version, code, wire.HEADER_SIZE, f.get(3, 0), t0_ns, fs, n,
+                            wire.UNITS_CODES[units], b"\0\0\0", scale)
+    payload = head + body
+    wire.decode_header(payload)  # every field in range, and n samples of the dtype
+    return payload
 
 
 def decimate_peaks(freqs_hz: np.ndarray, amplitude: np.ndarray, f_top_hz: float,

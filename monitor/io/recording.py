@@ -34,7 +34,7 @@ import numpy as np
 
 from monitor import wire
 from monitor.dsp.block import Block
-from monitor.keys import key_matches
+from monitor.keys import key_matches, raw_key_of_waveform
 from simulator.errors import InputError
 
 RAW_SCHEMA_NAME = "bearing_monitor.RawBlock"
@@ -63,8 +63,8 @@ def _raw_schema_text() -> bytes:
 @dataclass
 class RecorderStats:
     messages: int = 0
-    raw_blocks: int = 0
-    waveforms: int = 0            # Foxglove copies of raw blocks (monitor.io.foxglove)
+    raw_blocks: int = 0           # blocks recorded, on their raw channel or as their waveform
+    waveforms: int = 0            # of them as a Foxglove waveform (monitor.io.foxglove), the only copy
     bytes_in: int = 0
     flushes: int = 0
     segments: int = 0
@@ -133,8 +133,10 @@ class Recorder:
     salvage_on_start : bool
         Salvage the ``.part`` segments a killed recorder left in ``directory`` before starting.
     waveforms : bool
-        Write beside every raw block its `monitor.io.foxglove` waveform (topic `monitor.keys.waveform_key`):
-        what Foxglove plots; ~2 more bytes per sample on disk (docs/streaming.md, "Foxglove").
+        Write every raw block as its `monitor.io.foxglove` waveform (topic `monitor.keys.waveform_key`)
+        instead of on its raw channel: what Foxglove plots, and the only copy of the block (readers rebuild
+        the wire bytes from it); 4 bytes a sample instead of 2 for int16 (docs/streaming.md, "One copy").
+        False: the raw channel only, the wire bytes as received.
     """
 
     def __init__(self, directory: str | os.PathLike, *, metadata: dict[str, Any] | None = None,
@@ -321,18 +323,24 @@ class Recorder:
         return True
 
     def write_raw(self, key: str, payload: bytes, log_time_ns: int | None = None) -> None:
-        """Record a raw-block payload as received (validated; ``log_time`` = its t0 unless given), and (with
-        ``waveforms``) its Foxglove waveform on `monitor.keys.waveform_key` at the same log time."""
+        """Record a raw-block payload as received (validated; ``log_time`` = its t0 unless given).
+
+        With ``waveforms`` (and a key of `monitor.keys.raw_key`'s scheme) the block is written once, as its
+        Foxglove waveform on `monitor.keys.waveform_key`: the message carries what `RecordingReader` needs
+        to give the very payload back (`monitor.io.foxglove.wire_payload`). Otherwise on the raw channel
+        ``key`` itself, the wire bytes as they are (schema ``bearing_monitor.RawBlock``)."""
         header = wire.decode_header(payload)
         t_ns = header.t0_ns if log_time_ns is None else log_time_ns
-        if self._write(key, KIND_RAW, RAW_SCHEMA_NAME, None, bytes(payload), t_ns):
-            self.stats.raw_blocks += 1
         topic = self._waveform_topic(key)
-        if topic is not None:
-            from monitor.io import foxglove
+        if topic is None:
+            if self._write(key, KIND_RAW, RAW_SCHEMA_NAME, None, bytes(payload), t_ns):
+                self.stats.raw_blocks += 1
+            return
+        from monitor.io import foxglove
 
-            if self.write_protobuf(topic, foxglove.waveform_schema(), foxglove.waveform_message(payload, header), t_ns):
-                self.stats.waveforms += 1
+        if self.write_protobuf(topic, foxglove.waveform_schema(), foxglove.waveform_message(payload, header), t_ns):
+            self.stats.raw_blocks += 1
+            self.stats.waveforms += 1
 
     def _waveform_topic(self, key: str) -> str | None:
         """Where the waveform of raw key ``key`` goes (None: no waveforms, or not a raw-block key)."""
@@ -541,6 +549,7 @@ class RecordedMessage:
     log_time_ns: int
     publish_time_ns: int
     data: bytes
+    rebuilt: bool = False  # a raw block rebuilt from its waveform (the file's message is the waveform)
 
 
 def _segments(path: Path) -> list[Path]:
@@ -589,32 +598,79 @@ class RecordingReader:
                     raise RecordingError(f"{file}: {exc}") from exc
 
     def iter_messages(self, key_expr: str | None = None, kinds: Iterable[str] | None = None) -> Iterator[RecordedMessage]:
-        """Messages in file order (the recorder writes in arrival order), filtered by key expression/kind."""
-        from mcap.records import Channel, Message as McapMessage
+        """Messages in file order (the recorder writes in arrival order), filtered by key expression/kind.
+
+        Raw blocks come out as the raw channel's messages (``kind`` "raw", ``topic`` the raw key, ``data``
+        the wire payload) whichever way they were recorded: on the raw channel, or as the only copy in their
+        waveform (`Recorder` with ``waveforms``), whose payload `monitor.io.foxglove.wire_payload` rebuilds
+        byte for byte; such a message has ``rebuilt`` set, and its waveform still comes out as the protobuf
+        message it is where that is asked for too (without ``kinds``: both; the file's own messages are the
+        ones with ``rebuilt`` false). A file that has the raw channel of a key (the layout before the single
+        copy: both) gives that channel's messages, and its waveforms only as protobuf.
+        Raises `RecordingError` for a waveform that does not rebuild into a valid payload."""
+        from mcap.records import Channel, Message as McapMessage, Schema
+
+        from monitor.io import foxglove
 
         wanted = set(kinds) if kinds is not None else None
+        want_raw = wanted is None or KIND_RAW in wanted
         for file in self.files:
+            schemas: dict[int, str] = {}
             channels: dict[int, tuple[str, str]] = {}
+            raw_topics: set[str] = set()
+            rebuilt: dict[int, str] = {}  # waveform channel id -> the raw key its messages are the copy of
             for rec in self._records(file):
-                if isinstance(rec, Channel):
-                    channels[rec.id] = (rec.topic, _KIND_OF_ENCODING.get(rec.message_encoding, KIND_JSON))
+                if isinstance(rec, Schema):
+                    schemas[rec.id] = rec.name
+                elif isinstance(rec, Channel):
+                    kind = _KIND_OF_ENCODING.get(rec.message_encoding, KIND_JSON)
+                    channels[rec.id] = (rec.topic, kind)
+                    if kind == KIND_RAW:
+                        raw_topics.add(rec.topic)
+                    elif kind == KIND_PROTOBUF and schemas.get(rec.schema_id) == foxglove.WAVEFORM_NAME:
+                        raw = raw_key_of_waveform(rec.topic)
+                        if raw is not None:
+                            rebuilt[rec.id] = raw
                 elif isinstance(rec, McapMessage):
                     topic, kind = channels.get(rec.channel_id, ("", ""))
-                    if not topic or (wanted is not None and kind not in wanted):
+                    if not topic:
+                        continue
+                    raw = rebuilt.get(rec.channel_id) if want_raw else None
+                    if raw is not None and raw not in raw_topics and (key_expr is None or key_matches(key_expr, raw)):
+                        try:
+                            payload = foxglove.wire_payload(rec.data)
+                        except foxglove.NotAWirePayload:
+                            payload = None  # an older waveform, whose raw channel is in another file
+                        except wire.WireError as exc:
+                            raise RecordingError(f"{file}: {topic} at log time {rec.log_time}: {exc}") from exc
+                        if payload is not None:
+                            yield RecordedMessage(raw, KIND_RAW, rec.log_time, rec.publish_time, payload, True)
+                    if wanted is not None and kind not in wanted:
                         continue
                     if key_expr is not None and not key_matches(key_expr, topic):
                         continue
                     yield RecordedMessage(topic, kind, rec.log_time, rec.publish_time, rec.data)
 
     def topics(self) -> dict[str, str]:
-        """topic -> kind of every channel in the recording."""
-        from mcap.records import Channel
+        """topic -> kind of every channel in the recording, and the raw key of every waveform channel as
+        "raw" (its messages are the raw blocks: `iter_messages`)."""
+        from mcap.records import Channel, Schema
+
+        from monitor.io import foxglove
 
         out: dict[str, str] = {}
         for file in self.files:
+            schemas: dict[int, str] = {}
             for rec in self._records(file):
-                if isinstance(rec, Channel):
-                    out[rec.topic] = _KIND_OF_ENCODING.get(rec.message_encoding, KIND_JSON)
+                if isinstance(rec, Schema):
+                    schemas[rec.id] = rec.name
+                elif isinstance(rec, Channel):
+                    kind = _KIND_OF_ENCODING.get(rec.message_encoding, KIND_JSON)
+                    out[rec.topic] = kind
+                    if kind == KIND_PROTOBUF and schemas.get(rec.schema_id) == foxglove.WAVEFORM_NAME:
+                        raw = raw_key_of_waveform(rec.topic)
+                        if raw is not None:
+                            out[raw] = KIND_RAW
         return out
 
 

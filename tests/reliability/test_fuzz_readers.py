@@ -134,11 +134,11 @@ def test_mutated_mcap_reader_and_salvage(tmp_path_factory, valid_mcap, data):
     p.write_bytes(mutate(valid_mcap, data.draw))
     read_checked(p)
     try:
-        n = sum(1 for _ in RecordingReader(p).iter_messages())
+        n = sum(not m.rebuilt for m in RecordingReader(p).iter_messages())  # the file's own
     except InputError:
         n = None
     res = salvage(p, d / "saved.mcap")
     # Whatever salvage keeps is a finished file that reads cleanly, message for message.
-    assert sum(1 for _ in RecordingReader(res.output).iter_messages()) == res.messages
+    assert sum(not m.rebuilt for m in RecordingReader(res.output).iter_messages()) == res.messages
     if n is not None and not res.error:
         assert res.messages == n

@@ -14,7 +14,7 @@ from pathlib import Path
 
 import pytest
 
-from monitor import wire
+from monitor import keys, wire
 from monitor.gateway.daemon import Daemon
 import monitor.io.recording as recording
 from monitor.io.recording import RecordingReader
@@ -202,7 +202,8 @@ def _raw_blocks_in_chunks_ending_by(data: bytes, offset: int) -> int:
     from mcap.stream_reader import StreamReader
 
     summary = make_reader(io.BytesIO(data)).get_summary()
-    (raw_id,) = [c.id for c in summary.channels.values() if c.topic == KEY]
+    # the block's one copy: its waveform (the default layout), or its raw channel (recording.foxglove = false)
+    (raw_id,) = [c.id for c in summary.channels.values() if c.topic in (KEY, keys.waveform_key(KEY))]
     n = 0
     for chunk in summary.chunk_indexes:
         if chunk.chunk_start_offset + chunk.chunk_length <= offset:
@@ -254,4 +255,4 @@ def test_corrupted_recording_is_refused_in_one_line_or_salvaged(recorded, tmp_pa
     # Salvage copies every record up to the damage into a finished file that reads cleanly.
     res = recording.salvage(p, tmp_path / "saved.mcap")
     assert res.error and 0 < res.messages
-    assert len(list(RecordingReader(res.output).iter_messages())) == res.messages
+    assert sum(not m.rebuilt for m in RecordingReader(res.output).iter_messages()) == res.messages

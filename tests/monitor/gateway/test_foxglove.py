@@ -216,9 +216,10 @@ def test_mcap_core_reads_the_embedded_recording_waveforms_and_spectra(embedded_r
     for raw in raw_topics:
         wave = keys.waveform_key(raw)
         assert got["topics"][wave]["encoding"] == "protobuf", wave
+        assert raw not in got["topics"]  # one copy: the waveform (our reader rebuilds the raw blocks from it)
         blocks = [wire.decode(m.data) for m in ours.iter_messages(raw, kinds=[KIND_RAW])]
         decoded = got["waveforms"][wave]
-        assert len(decoded) == len(blocks) == got["topics"][raw]["count"]
+        assert len(decoded) == len(blocks) == got["topics"][wave]["count"]
         for b, w in zip(blocks, decoded):  # the very samples of the raw block, as float32, and its time
             assert int(w["t0_ns"]) == int(w["log_time"]) == b.t0_ns and w["fs_hz"] == b.fs
             np.testing.assert_array_equal(np.float32(w["samples"]), b.samples.astype(np.float32))

@@ -1,6 +1,7 @@
 """monitor.io.foxglove: the hand-encoded protobuf messages decode with the protobuf library to what went in,
-the recorder writes a waveform beside every raw block (and only then), the spectrum keeps its lines when
-decimated. (@mcap/core and protobufjs decode the same messages in tests/monitor/gateway/test_foxglove.py.)"""
+the recorder writes each raw block as its waveform (and on the raw channel only without waveforms or under
+another key scheme), the spectrum keeps its lines when decimated. (The bit-identical round trip of the
+payload: test_waveform_replay.py.) (@mcap/core and protobufjs decode the same messages in tests/monitor/gateway/test_foxglove.py.)"""
 from __future__ import annotations
 
 import numpy as np
@@ -24,21 +25,27 @@ def test_waveform_decodes_to_the_blocks_samples_and_header(dtype):
     if dtype == "int16":  # the int16 counts come back exactly from the float32 samples and the scale
         counts = np.frombuffer(p, dtype="<i2", offset=wire.HEADER_SIZE)
         np.testing.assert_array_equal(np.round(np.float64(m.samples) / m.scale).astype(np.int16), counts)
-    else:
-        assert m.scale == 0.0
+    assert (m.scale, m.wire_version, m.n) == (wire.decode_header(p).scale, 1, 5120)
+    assert m.dtype == wire.DTYPE_CODES[dtype] and m.wire_samples == b""  # the samples give the wire's back
 
 
-def test_recorder_writes_a_waveform_beside_each_raw_block_at_its_time(tmp_path):
+def test_recorder_writes_each_raw_block_once_as_its_waveform_at_its_time(tmp_path):
+    from mcap.reader import make_reader
+
     x = np.random.default_rng(2).normal(size=256)
     with Recorder(tmp_path / "on") as rec:
         for s in range(3):
             rec.write_raw(KEY, wire.encode_array(x, 1000.0, 10**18 + s * 256 * 10**6, s))
         rec.write_raw("not/a/raw/key", wire.encode_array(x, 1000.0, 10**18, 0))  # recorded, not converted
-    reader = RecordingReader(tmp_path / "on")
+    (path,) = (tmp_path / "on").glob("*.mcap")
+    with open(path, "rb") as f:  # in the file: the waveform channel, and the raw channel of the other key only
+        in_file = {c.topic for c in make_reader(f).get_summary().channels.values()}
+    assert in_file == {keys.waveform_key(KEY), "not/a/raw/key"}
+    reader = RecordingReader(tmp_path / "on")  # the reader shows the raw key, its blocks rebuilt
     assert reader.topics() == {KEY: KIND_RAW, keys.waveform_key(KEY): KIND_PROTOBUF, "not/a/raw/key": KIND_RAW}
-    raw = [m.log_time_ns for m in reader.iter_messages(KEY)]
+    raw = [m.log_time_ns for m in reader.iter_messages(KEY, kinds=[KIND_RAW])]
     assert [m.log_time_ns for m in reader.iter_messages(keys.waveform_key(KEY))] == raw and len(raw) == 3
-    assert rec.stats.waveforms == 3
+    assert (rec.stats.waveforms, rec.stats.raw_blocks) == (3, 4)
     with Recorder(tmp_path / "off", waveforms=False) as rec:
         rec.write_raw(KEY, wire.encode_array(x, 1000.0, 10**18, 0))
     assert set(RecordingReader(tmp_path / "off").topics()) == {KEY}

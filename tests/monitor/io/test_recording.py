@@ -41,9 +41,11 @@ class Alert(BaseModel):
 
 
 def test_recording_is_standard_mcap_with_schemas_metadata_and_the_wire_bytes(tmp_path):
+    """Without the Foxglove waveforms (``recording.foxglove = false``) the blocks are on their raw channel,
+    the wire bytes as they are (the default layout, the waveform as the only copy: test_waveform_replay.py)."""
     from mcap.reader import make_reader
 
-    with Recorder(tmp_path, metadata=META) as rec:
+    with Recorder(tmp_path, metadata=META, waveforms=False) as rec:
         for s in range(5):
             rec.write_raw(KEY, block(s))
         rec.write_json("plant/site1/pump3/de/alert", Alert(bearing="de", state="alarm"), log_time_ns=T0)
@@ -53,7 +55,7 @@ def test_recording_is_standard_mcap_with_schemas_metadata_and_the_wire_bytes(tmp
         summary = reader.get_summary()
         topics = {c.topic: c for c in summary.channels.values()}
         assert topics[KEY].message_encoding == RAW_MESSAGE_ENCODING
-        assert summary.schemas[topics[KEY].schema_id].name == "bearing_monitor.RawBlock"
+        assert summary.schemas[topics[KEY].schema_id].name == "bearing_monitor.RawBlock" and len(topics) == 2
         alert_schema = summary.schemas[topics["plant/site1/pump3/de/alert"].schema_id]
         assert alert_schema.encoding == "jsonschema" and b'"state"' in alert_schema.data
         msgs = list(reader.iter_messages(topics=[KEY]))

@@ -202,9 +202,11 @@ class RecordingSection(_Model):
         "lz4", description="of the MCAP chunks: lz4 (default) takes ~1/7 of zstd's CPU on sensor data and "
         "the float32 waveforms, for ~8 % more disk; zstd (level 3) saves those 8 % (docs/streaming.md, 'Foxglove')")
     record_raw: bool = True
-    foxglove: bool = Field(True, description="beside each raw channel its waveform, and each window's envelope "
-                           "spectrum, in protobuf (monitor.io.foxglove): what Foxglove plots; ~2 more bytes per "
-                           "sample on disk and CPU in the ingest (docs/streaming.md, 'Foxglove')")
+    foxglove: bool = Field(True, description="each raw block recorded as its waveform (the only copy: readers "
+                           "rebuild the wire bytes from it) and each window's envelope spectrum, in protobuf "
+                           "(monitor.io.foxglove): what Foxglove plots; false: the raw channel (the wire bytes) "
+                           "and no spectra, ~2 bytes a sample less on disk and less ingest CPU "
+                           "(docs/streaming.md, 'One copy')")
 
     @field_validator("prefix")
     @classmethod

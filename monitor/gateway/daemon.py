@@ -3,7 +3,7 @@
 Threads and queues (issue 6: ingest never waits for analysis):
 
 * **ingest** (one thread): `Transport.recv` → validate the wire header (a malformed frame is counted and
-  dropped) → sequence/fs checks → `Recorder.write_raw` (the very bytes received) → per-key window buffer.
+  dropped) → sequence/fs checks → `Recorder.write_raw` (the very bytes received, or their waveform, from which readers rebuild them) → per-key window buffer.
   A full window goes into a bounded analysis queue with ``put_nowait``; when the queue is full the window
   is dropped and counted (``windows_dropped``), never waited for.
 * **analysis** (``limits.analysis_workers`` threads): the injected ``analyse(samples, fs, geometry,

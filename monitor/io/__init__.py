@@ -5,7 +5,8 @@
 * `recording` — MCAP: `Recorder` (segments, crash-safe flushes, retention, salvage after SIGKILL),
   `RecordingReader`, `load_signal`;
 * `foxglove` — the Foxglove-native messages (protobuf waveform and envelope spectrum, their schemas) that
-  the recorder writes beside the raw blocks and the live view serves.
+  the recorder writes (the waveform as the only copy of each raw block, its wire bytes rebuilt on reading)
+  and the live view serves.
 
 May import: `simulator`, `monitor.dsp` (the `Block` type) and the shared vocabulary at the top of `monitor`
 (`keys`, `wire`). Never the gateway (a reader never imports the daemon), the analysis, the transports,

@@ -1,14 +1,15 @@
 """Foxglove-native messages (issue 18): the waveform of every raw block and the envelope spectrum of every
 window, as protobuf with a FileDescriptorSet schema, which Foxglove (and Lichtblick) decode without any
-code of ours, so that the Plot panel draws them. The recorder writes them beside the raw channels
-(`monitor.io.recording.Recorder`), the live view serves them (`monitor.gateway.foxglove`).
+code of ours, so that the Plot panel draws them. The recorder writes them, the waveform as the only copy
+of each raw block (`monitor.io.recording.Recorder`; `wire_payload` gives the block's wire bytes back), the
+live view serves them (`monitor.gateway.foxglove`).
 
 Why protobuf, not JSON (measured on 60 s of the rig's 25.6 kHz channel, 0.1 s blocks, zstd chunks as the
 recorder wrote them then; docs/streaming.md, "Foxglove"): the float32 copy adds ~354 MB per channel-hour to
 the raw channel's 182 MB (with today's default lz4 chunks, stored as is: 370 to 186), JSON (six
 significant digits) ~463 MB; encoding a block takes ~11 µs here against
 ~0.9 ms for JSON. float32 holds an int16 sample times its scale to 6e-8 relative, far inside the
-quantisation step (the int16 count is recoverable exactly: ``round(sample / scale)``).
+quantisation step (the int16 count is recoverable exactly: ``round(sample / scale)``, below).
 
 The messages are encoded here by hand, field by field, after the protobuf wire format
 (https://protobuf.dev/programming-guides/encoding/): the protobuf library's own path (``samples.extend``
@@ -213,17 +214,36 @@ def _samples_exact(h: wire.Header) -> bool:
     return h.scale == 1.0
 
 
+@lru_cache(maxsize=4096)
+def _stream_parts(fs: float, units: str, scale: float, version: int, dtype_code: int, n: int) -> tuple[bytes, bytes, bytes]:
+    """The fields of a `Waveform` that a stream's blocks share (all but the timestamp, seq and samples),
+    encoded once: field 2; fields 4, 5 and the key and length of 6; fields 7-9."""
+    return (_double(2, fs), b"".join((_text(4, units), _double(5, scale), _key(6, 2), _varint(4 * n))),
+            b"".join((_uint(7, version), _uint(8, dtype_code), _uint(9, n))))
+
+
 def waveform_message(payload: bytes | bytearray | memoryview, header: wire.Header | None = None) -> bytes:
     """The `Waveform` message of a raw-block payload (``header``: its `wire.decode_header`, if the caller has
     it): samples in physical units as float32, and the header fields `wire_payload` rebuilds the payload
     from (with the wire's sample bytes where the samples cannot give them back). Raises `wire.WireError` as
     the wire decoder does."""
     h = wire.decode_header(payload) if header is None else header
-    samples = wire.decode_samples(payload, h)
-    exact = b"" if _samples_exact(h) else _bytes(10, bytes(memoryview(payload)[wire.HEADER_SIZE:]))
-    return b"".join((_timestamp(1, h.t0_ns), _double(2, h.fs), _uint(3, h.seq), _text(4, h.units),
-                     _double(5, h.scale), _floats(6, samples), _uint(7, h.version), _uint(8, h.dtype_code),
-                     _uint(9, h.n), exact))
+    fs_part, after_seq, tail = _stream_parts(h.fs, h.units, h.scale, h.version, h.dtype_code, h.n)
+    if not _samples_exact(h):
+        tail += _bytes(10, bytes(memoryview(payload)[wire.HEADER_SIZE:]))
+    head = b"".join((_timestamp(1, h.t0_ns), fs_part, _uint(3, h.seq), after_seq))
+    # The samples go straight into the message (one pass, no float64 array, no copies of it): this is in
+    # the ingest thread, once per block (docs/streaming.md, "One copy").
+    out = bytearray(len(head) + 4 * h.n + len(tail))
+    out[:len(head)] = head
+    out[len(head) + 4 * h.n:] = tail
+    dst = np.frombuffer(out, dtype="<f4", count=h.n, offset=len(head))
+    if h.dtype_code == wire.DTYPE_INT16:  # float32(raw * scale), the product in float64 as decode_samples'
+        np.multiply(np.frombuffer(payload, dtype="<i2", count=h.n, offset=wire.HEADER_SIZE), h.scale, out=dst,
+                    casting="unsafe")
+    else:
+        dst[:] = wire.decode_samples(payload, h)
+    return bytes(out)
 
 
 # -------------------------------------------------------------------------------------------- decoding

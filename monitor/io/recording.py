@@ -1,9 +1,11 @@
 """MCAP recording, reading and salvage (DESIGN.md: one channel per key, ``log_time`` = block t0 in ns).
 
-`Recorder` writes raw blocks (the very wire bytes, with a registered schema describing the format),
-diagnoses, alerts and features as JSON channels (``jsonschema`` schemas from the pydantic models, which
-Foxglove/Lichtblick can decode and plot), beside each raw channel its waveform in protobuf and each
-window's envelope spectrum (`monitor.io.foxglove`: what Foxglove's Plot panel draws), and a metadata record ``bearing-monitor`` with the bearing and
+`Recorder` writes raw blocks as their Foxglove waveform in protobuf (`monitor.io.foxglove`: what
+Foxglove's Plot panel draws, and the only copy of the block: `RecordingReader` rebuilds the very wire
+bytes from it), or without ``waveforms`` on the raw channel (the wire bytes, with a registered schema
+describing the format); diagnoses, alerts and features as JSON channels (``jsonschema`` schemas from the
+pydantic models, which Foxglove/Lichtblick can decode and plot), each window's envelope spectrum in
+protobuf, and a metadata record ``bearing-monitor`` with the bearing and
 sensor configuration at the start of every segment, so each segment is self-describing. Chunks are lz4
 (or zstd) compressed and flushed at least every ``flush_interval_s`` (1 s), by the writing thread or by a small
 background flusher when writes pause; segments rotate by size and age; the oldest finished segments are
@@ -16,7 +18,8 @@ nothing; a plain record stream yields everything up to the unfinished chunk, whi
 properly finished file. At most the last flush interval is lost.
 
 `RecordingReader` reads a finished, cut, or salvaged file (or a directory of segments) for replay and for
-`load_signal` (the ``.mcap`` reader of ``bearing-monitor diagnose``).
+`load_signal` (the ``.mcap`` reader of ``bearing-monitor diagnose``); its raw blocks are the wire payloads
+whichever way they were recorded (docs/streaming.md, "One copy").
 """
 from __future__ import annotations
 

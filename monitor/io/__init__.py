@@ -17,7 +17,7 @@ from monitor import lazy_exports
 #: The names the room exports, by the module that defines them; each module is imported on first use.
 EXPORTS = {
     "readers": ("READERS", "Recording", "read_manifest", "read_recording", "register_reader"),
-    "foxglove": ("message_class", "spectrum_message", "waveform_message"),
+    "foxglove": ("message_class", "spectrum_message", "waveform_message", "wire_payload"),
     "recording": ("Recorder", "RecordingError", "RecordingReader", "load_signal", "salvage_directory"),
 }
 __all__ = [name for names in EXPORTS.values() for name in names]

@@ -5,7 +5,8 @@
 * `recording` — MCAP: `Recorder` (segments, crash-safe flushes, retention, salvage after SIGKILL),
   `RecordingReader`, `load_signal`;
 * `foxglove` — the Foxglove-native messages (protobuf waveform and envelope spectrum, their schemas) that
-  the recorder writes beside the raw blocks and the live view serves.
+  the recorder writes (the waveform as the only copy of each raw block, its wire bytes rebuilt on reading)
+  and the live view serves.
 
 May import: `simulator`, `monitor.dsp` (the `Block` type) and the shared vocabulary at the top of `monitor`
 (`keys`, `wire`). Never the gateway (a reader never imports the daemon), the analysis, the transports,
@@ -16,7 +17,7 @@ from monitor import lazy_exports
 #: The names the room exports, by the module that defines them; each module is imported on first use.
 EXPORTS = {
     "readers": ("READERS", "Recording", "read_manifest", "read_recording", "register_reader"),
-    "foxglove": ("message_class", "spectrum_message", "waveform_message"),
+    "foxglove": ("message_class", "spectrum_message", "waveform_message", "wire_payload"),
     "recording": ("Recorder", "RecordingError", "RecordingReader", "load_signal", "salvage_directory"),
 }
 __all__ = [name for names in EXPORTS.values() for name in names]

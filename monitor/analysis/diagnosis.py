@@ -296,7 +296,8 @@ class EnvelopeAssessor:
                     # sidebands are placed by it: a line there with two lines beside it is a modulated
                     # tone as often as a fault. A fault is a train of impacts, whose envelope spectrum is
                     # a comb of harmonics: with no second harmonic standing, only the fundamental counts.
-                    evidence_db = min(evidence_db, _excess(fe.match.harmonics[:1], 20.0 * math.log10(cfg.line_snr)))
+                    fundamental_db = _excess(fe.match.harmonics[:1], 20.0 * math.log10(cfg.line_snr))
+                    evidence_db = min(evidence_db, fundamental_db)
                 z = min(evidence_db - cfg.detect_db, sig[fam] - margin) / cfg.db_per_nat
                 # Slip: with the speed known, a fundamental's offset from its kinematic frequency is the
                 # fault's slip plus the error of the nominal geometry, a Gaussian prior: −½(offset/σ)² nats.
@@ -787,7 +788,7 @@ def healthy_reason(notes: dict[str, Any], cfg: DiagnosisConfig) -> str:
     if top["evidence_db"] >= cfg.detect_db and top["significance_db"] >= margin and top.get("slip_nats", 0) > 0:
         # Both bars cleared: the slip prior is what held it back (EnvelopeAssessor), and the reason says so.
         side = "above" if top["offset"] > 0 else "below"
-        why = ("further than slip moves a fault" if top["offset"] * SLIP_SIGN[name] >= 0
+        why = ("the side slip moves a fault to" if top["offset"] * SLIP_SIGN[name] >= 0
                else "where slip never moves a fault")
         reason += (f", but its fundamental lies {100 * abs(top['offset']):.1f} % {side} its kinematic frequency, "
                    f"{why} ({top['slip_nats']:.1f} nats against it)")

@@ -247,18 +247,25 @@ def encode(block: Block, *, dtype: str = "int16", scale: float | None = None) ->
                         units=block.units)
 
 
-def encode_raw_int16(raw: np.ndarray, fs: float, t0_ns: int, seq: int, scale: float, units: str = "m/s^2") -> bytes:
-    """Encode already-quantised int16 counts (e.g. reassembled from CAN) without touching them."""
+def encode_raw(raw: np.ndarray, fs: float, t0_ns: int, seq: int, scale: float, units: str = "m/s^2") -> bytes:
+    """Encode raw counts as they are (int16 or float32: the dtype code follows the array's), without
+    touching them: blocks reassembled from CAN, or rebuilt from a recording's waveform."""
     raw = np.asarray(raw)
-    if raw.dtype != np.int16 or raw.ndim != 1:
-        raise WireError(f"raw counts must be 1-D int16, got {raw.dtype} shape {raw.shape}")
+    codes = {np.dtype(np.int16): DTYPE_INT16, np.dtype(np.float32): DTYPE_FLOAT32}
+    if raw.ndim != 1 or raw.dtype.newbyteorder("=") not in codes:
+        raise WireError(f"raw counts must be 1-D int16 or float32, got {raw.dtype} shape {raw.shape}")
+    if units not in UNITS_CODES:
+        raise WireError(f"units must be one of {sorted(UNITS_CODES)}, got {units!r}")
     _check_n(raw.shape[0])
     _check_fs(float(fs))
     _check_scale(float(scale))
     _check_t0(int(t0_ns))
-    head = HEADER.pack(MAGIC, FORMAT_VERSION, DTYPE_INT16, HEADER_SIZE, int(seq), int(t0_ns), float(fs),
+    if not 0 <= int(seq) < 1 << 64:
+        raise WireError(f"sequence number must fit uint64, got {seq}")
+    code = codes[raw.dtype.newbyteorder("=")]
+    head = HEADER.pack(MAGIC, FORMAT_VERSION, code, HEADER_SIZE, int(seq), int(t0_ns), float(fs),
                        raw.shape[0], UNITS_CODES[units], b"\0\0\0", float(scale))
-    return head + raw.astype("<i2", copy=False).tobytes()
+    return head + raw.astype(_DTYPES[code], copy=False).tobytes()
 
 
 def raw_samples(payload: bytes, header: Header | None = None) -> np.ndarray:
@@ -431,4 +438,4 @@ class CanReassembler:
             return None
         self._pending[data_id] = None
         self.stats.blocks += 1
-        return data_id, encode_raw_int16(p.raw[: p.n], p.fs, p.t0_ns, p.block_seq, p.scale, p.units)
+        return data_id, encode_raw(p.raw[: p.n], p.fs, p.t0_ns, p.block_seq, p.scale, p.units)

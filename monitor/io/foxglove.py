@@ -298,7 +298,7 @@ def wire_payload(data: bytes | bytearray | memoryview) -> bytes:
     """The raw-block payload a `Waveform` message was made from, byte for byte (module docstring).
 
     Raises `NotAWirePayload` for a waveform of the older layout (no wire fields) and `wire.WireError` for a
-    message that does not make a valid payload (the result is checked with `wire.decode_header`)."""
+    message that does not make a valid payload (every header field is checked by `wire.encode_raw`)."""
     f = _fields(data)
     if 8 not in f or 7 not in f:
         raise NotAWirePayload("waveform message without the wire fields (the raw channel holds the block)")
@@ -310,26 +310,24 @@ def wire_payload(data: bytes | bytearray | memoryview) -> bytes:
     fs = struct.unpack("<d", f[2])[0] if 2 in f else 0.0
     scale = struct.unpack("<d", f[5])[0] if 5 in f else 0.0
     units = bytes(f.get(4, b"")).decode("utf-8", "replace") or "m/s^2"
+    dtype = np.dtype("<i2" if code == wire.DTYPE_INT16 else "<f4")
     if 10 in f:
-        body = bytes(f[10])
+        raw = np.frombuffer(f[10], dtype=dtype) if len(f[10]) % dtype.itemsize == 0 else None
     else:
         samples = np.frombuffer(f.get(6, b""), dtype="<f4")
         if code == wire.DTYPE_INT16:
             if not INT16_EXACT_SCALES[0] <= scale <= INT16_EXACT_SCALES[1]:
                 raise wire.WireError(f"waveform message: int16 scale {scale!r} without its wire samples")
-            raw = np.rint(samples.astype(np.float64) / scale)  # in float64: the proof's quotient
-            if raw.size and (raw.max() > 32767 or raw.min() < -32768):
+            counts = np.rint(samples.astype(np.float64) / scale)  # in float64: the proof's quotient
+            if counts.size and (counts.max() > 32767 or counts.min() < -32768):
                 raise wire.WireError("waveform message: samples beyond int16 at its scale")
-            body = raw.astype("<i2").tobytes()
+            raw = counts.astype(dtype)
         else:
-            body = samples.tobytes()
-    if units not in wire.UNITS_CODES:
-        raise wire.WireError(f"waveform message: unknown units {units!r}")
-    head = wire.HEADER.pack(wire.MAGIC, version, code, wire.HEADER_SIZE, f.get(3, 0), t0_ns, fs, n,
-                            wire.UNITS_CODES[units], b"\0\0\0", scale)
-    payload = head + body
-    wire.decode_header(payload)  # every field in range, and n samples of the dtype
-    return payload
+            raw = samples
+    if raw is None or raw.size != n:
+        raise wire.WireError(f"waveform message: {n} samples announced, the message holds others")
+    # The wire's own encoder of raw counts checks every header field (fs, scale, t0, seq, units).
+    return wire.encode_raw(raw, fs, t0_ns, f.get(3, 0), scale, units)
 
 
 def decimate_peaks(freqs_hz: np.ndarray, amplitude: np.ndarray, f_top_hz: float,

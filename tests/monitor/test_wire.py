@@ -111,6 +111,23 @@ def test_encoder_rejects_bad_input():
         wire.encode_array(np.ones(4), FS, 0, -1)
 
 
+def test_encode_raw_keeps_int16_and_float32_counts_as_they_are():
+    # Counts already quantised (CAN) or rebuilt from a recording's waveform: the bytes after the header are
+    # the counts' own, the dtype code follows the array, and every header field is checked.
+    for counts in (np.array([-32768, -1, 0, 1, 32767], dtype=np.int16),
+                   np.array([np.float32(1) / 3, -7.5e-30, 3.4e38], dtype=">f4")):
+        p = wire.encode_raw(counts, 1000.0, 10**18, 2**64 - 1, 0.25, units="g")
+        h = wire.decode_header(p)
+        assert (h.n, h.seq, h.scale, h.units) == (counts.size, 2**64 - 1, 0.25, "g")
+        assert p[wire.HEADER_SIZE:] == counts.astype(counts.dtype.newbyteorder("<")).tobytes()
+        assert h.dtype_code == (wire.DTYPE_INT16 if counts.dtype.kind == "i" else wire.DTYPE_FLOAT32)
+    for bad in (dict(raw=np.zeros(3)), dict(raw=np.zeros((2, 2), dtype=np.int16)), dict(units="psi"),
+                dict(scale=0.0), dict(seq=2**64), dict(fs=-1.0)):
+        args = {**dict(raw=np.zeros(3, dtype=np.int16), fs=1000.0, t0_ns=0, seq=0, scale=1.0, units="m/s^2"), **bad}
+        with pytest.raises(WireError):
+            wire.encode_raw(**args)
+
+
 def test_wire_error_is_an_input_error():
     from simulator.errors import InputError
 

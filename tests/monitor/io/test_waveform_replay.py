@@ -23,7 +23,7 @@ ALL_INT16 = np.arange(-32768, 32768).astype(np.int16)
 def test_every_int16_count_comes_back_exactly_from_its_float32_sample(scale):
     samples = (ALL_INT16 * scale).astype(np.float32)  # what the waveform holds: float32(raw * scale)
     np.testing.assert_array_equal(np.rint(samples.astype(np.float64) / scale).astype(np.int16), ALL_INT16)
-    p = wire.encode_raw_int16(ALL_INT16, 51_200.0, 1_700_000_000_123_456_789, 2**64 - 1, scale, units="g")
+    p = wire.encode_raw(ALL_INT16, 51_200.0, 1_700_000_000_123_456_789, 2**64 - 1, scale, units="g")
     msg = fx.waveform_message(p)
     assert fx.wire_payload(msg) == p
     assert len(msg) < 2 * len(p)  # the samples only: no wire bytes beside them
@@ -69,7 +69,7 @@ def test_recorded_blocks_replay_bit_identical(tmp_path, dtype, scale, units):
 def test_an_int16_scale_outside_the_exact_range_carries_the_wire_samples():
     x = np.array([1, -1, 32767, -32768, 0], dtype=np.int16)
     for scale in (1e-300, 2.0**-130):  # counts times scale below float32's normal range
-        p = wire.encode_raw_int16(x, 1000.0, 10**18, 3, scale)
+        p = wire.encode_raw(x, 1000.0, 10**18, 3, scale)
         m = fx.message_class(fx.WAVEFORM_NAME).FromString(fx.waveform_message(p))
         assert m.wire_samples == p[wire.HEADER_SIZE:] and fx.wire_payload(fx.waveform_message(p)) == p
 

@@ -37,10 +37,16 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
-def run_synthetic(args: argparse.Namespace) -> int:
-    """Score the verdict on a synthetic set: per class, false alarms, and by SNR (simulator.signals)."""
+def verdict(args: argparse.Namespace):
+    """The verdict scored: `diagnose`'s fused one with ``--fused``, else the envelope's alone."""
     from monitor.analysis.diagnosis import diagnose_signal
     from monitor.analysis.pipeline import analyse_window
+
+    return analyse_window if args.fused else diagnose_signal
+
+
+def run_synthetic(args: argparse.Namespace) -> int:
+    """Score the verdict on a synthetic set: per class, false alarms, and by SNR (simulator.signals)."""
     from simulator import InputError
     from simulator.signals import FAULTS, synthetic_case
 
@@ -51,8 +57,7 @@ def run_synthetic(args: argparse.Namespace) -> int:
         r = synthetic_case(args.seed + i, label=FAULTS[i % len(FAULTS)])
         print(f"[validate] synthetic {i + 1}/{args.synthetic} {r.label} {r.geometry.name} {r.fs:g} Hz",
               file=sys.stderr, flush=True)
-        d = (analyse_window(r.x, r.fs, r.geometry, r.nominal_hz) if args.fused
-             else diagnose_signal(r.x, r.fs, r.geometry, r.nominal_hz))
+        d = verdict(args)(r.x, r.fs, r.geometry, r.nominal_hz)
         rows.append({"seed": args.seed + i, "label": r.label, "verdict": d.fault, "confidence": round(d.confidence, 3),
                      "snr_db": None if r.label == "healthy" else round(r.snr_db, 1), "bearing": r.geometry.name,
                      "fs_hz": r.fs, "speed_error": round(r.details["speed_error"], 4), "knocks": r.details["knocks"],
@@ -86,8 +91,6 @@ def run_synthetic(args: argparse.Namespace) -> int:
 
 def run_windows(args: argparse.Namespace, entries, geometry) -> int:
     """Score the verdict on consecutive windows of every file (``--window``): healthy windows first."""
-    from monitor.analysis.diagnosis import diagnose_signal
-    from monitor.analysis.pipeline import analyse_window
     from monitor.io.readers import read_recording
     from simulator import InputError
 
@@ -105,8 +108,7 @@ def run_windows(args: argparse.Namespace, entries, geometry) -> int:
             print(f"[validate] {i}/{len(entries)} {e.path.name} window {k + 1}/{rec.samples.size // n}",
                   file=sys.stderr, flush=True)
             x = rec.samples[k * n:(k + 1) * n]
-            d = (analyse_window(x, rec.fs, geometry, e.rpm / 60.0) if args.fused
-                 else diagnose_signal(x, rec.fs, geometry, e.rpm / 60.0))
+            d = verdict(args)(x, rec.fs, geometry, e.rpm / 60.0)
             kind = ("right" if d.fault == e.label else d.fault if d.fault in ("healthy", "unknown") else "wrong")
             count[kind] += 1
             if e.label == "healthy" and d.fault != "healthy":
@@ -144,8 +146,6 @@ def required(label: str, fault_size_in: str) -> bool:
 
 
 def run(args: argparse.Namespace) -> int:
-    from monitor.analysis.diagnosis import diagnose_signal
-    from monitor.analysis.pipeline import analyse_window
     from monitor.io.readers import read_manifest, read_recording
     from simulator import InputError, lookup_bearing
 
@@ -163,8 +163,7 @@ def run(args: argparse.Namespace) -> int:
         print(f"[validate] {i}/{len(entries)} {e.path.name}", file=sys.stderr, flush=True)
         rec = read_recording(e.path, e.channel, e.fs)
         prov = {"source": rec.source, "channel": rec.channel}
-        d = (analyse_window(rec.samples, rec.fs, geometry, e.rpm / 60.0, provenance=prov) if args.fused
-             else diagnose_signal(rec.samples, rec.fs, geometry, e.rpm / 60.0, provenance=prov))
+        d = verdict(args)(rec.samples, rec.fs, geometry, e.rpm / 60.0, provenance=prov)
         top = d.evidence[0] if d.evidence else None
         results.append({
             "file": e.path.name, "label": label, "verdict": d.fault, "confidence": round(d.confidence, 3),

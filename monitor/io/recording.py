@@ -566,6 +566,18 @@ def _segments(path: Path) -> list[Path]:
     return [path]
 
 
+def _channel_kind(channel, schemas: dict[int, str]) -> tuple[str, str | None]:
+    """(kind, raw key) of an MCAP channel record: the raw key is the one whose blocks a waveform channel
+    carries (`monitor.io.foxglove` schema on a `monitor.keys.waveform_key` topic), else None. ``schemas``:
+    schema id -> name of the file's schema records so far (each is written before its channels)."""
+    from monitor.io import foxglove
+
+    kind = _KIND_OF_ENCODING.get(channel.message_encoding, KIND_JSON)
+    if kind == KIND_PROTOBUF and schemas.get(channel.schema_id) == foxglove.WAVEFORM_NAME:
+        return kind, raw_key_of_waveform(channel.topic)
+    return kind, None
+
+
 class RecordingReader:
     """Messages and metadata of a recording: one file (finished, cut or salvaged) or a directory of segments."""
 
@@ -626,14 +638,12 @@ class RecordingReader:
                 if isinstance(rec, Schema):
                     schemas[rec.id] = rec.name
                 elif isinstance(rec, Channel):
-                    kind = _KIND_OF_ENCODING.get(rec.message_encoding, KIND_JSON)
+                    kind, raw = _channel_kind(rec, schemas)
                     channels[rec.id] = (rec.topic, kind)
                     if kind == KIND_RAW:
                         raw_topics.add(rec.topic)
-                    elif kind == KIND_PROTOBUF and schemas.get(rec.schema_id) == foxglove.WAVEFORM_NAME:
-                        raw = raw_key_of_waveform(rec.topic)
-                        if raw is not None:
-                            rebuilt[rec.id] = raw
+                    elif raw is not None:
+                        rebuilt[rec.id] = raw
                 elif isinstance(rec, McapMessage):
                     topic, kind = channels.get(rec.channel_id, ("", ""))
                     if not topic:
@@ -659,8 +669,6 @@ class RecordingReader:
         "raw" (its messages are the raw blocks: `iter_messages`)."""
         from mcap.records import Channel, Schema
 
-        from monitor.io import foxglove
-
         out: dict[str, str] = {}
         for file in self.files:
             schemas: dict[int, str] = {}
@@ -668,12 +676,10 @@ class RecordingReader:
                 if isinstance(rec, Schema):
                     schemas[rec.id] = rec.name
                 elif isinstance(rec, Channel):
-                    kind = _KIND_OF_ENCODING.get(rec.message_encoding, KIND_JSON)
+                    kind, raw = _channel_kind(rec, schemas)
                     out[rec.topic] = kind
-                    if kind == KIND_PROTOBUF and schemas.get(rec.schema_id) == foxglove.WAVEFORM_NAME:
-                        raw = raw_key_of_waveform(rec.topic)
-                        if raw is not None:
-                            out[raw] = KIND_RAW
+                    if raw is not None:
+                        out[raw] = KIND_RAW
         return out
 
 

@@ -127,6 +127,13 @@ def test_the_raw_only_layout_and_other_key_schemes_keep_the_raw_channel(tmp_path
             rec.write_raw(KEY, p)
     assert RecordingReader(tmp_path / "off").topics() == {KEY: KIND_RAW}
     assert [m.data for m in RecordingReader(tmp_path / "off").iter_messages()] == sent
+    # a key outside the plant/.../accel/<axis> scheme has no waveform key: its blocks stay on their channel
+    foreign = "lab/rig7/ch0"
+    with Recorder(tmp_path / "foreign") as rec:
+        for p in sent:
+            rec.write_raw(foreign, p)
+    assert RecordingReader(tmp_path / "foreign").topics() == {foreign: KIND_RAW}
+    assert [m.data for m in RecordingReader(tmp_path / "foreign").iter_messages()] == sent
 
 
 def test_a_killed_recorders_part_is_salvaged_and_replays_bit_identical(tmp_path):
